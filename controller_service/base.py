@@ -1,0 +1,67 @@
+"""What every controller offers to the loop that runs it, and the factory."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller_service.params import ControllerParams, PDParams, RabicParams
+from controller_service.pd import PDController
+from controller_service.rabic import RabicController
+from controller_service.trajectories import SineTrajectory
+
+FloatArray = NDArray[np.float64]
+
+
+class Controller(Protocol):
+    """A joint-torque controller tracking a trajectory (RABIC or PD)."""
+
+    kind: str
+    dof: int
+    tau: FloatArray
+    e: FloatArray
+    trajectory: SineTrajectory
+
+    @property
+    def params_name(self) -> str:
+        """Name of the parameter set."""
+        ...
+
+    @property
+    def theta_d(self) -> FloatArray:
+        """θd of the last tick [rad]."""
+        ...
+
+    @property
+    def theta_r(self) -> FloatArray:
+        """θr of the last tick [rad] (θd for PD)."""
+        ...
+
+    def reset(
+        self,
+        t_s: float,
+        q_rad: FloatArray,
+        dq_rad_per_s: FloatArray,
+        tau_prev_Nm: FloatArray | None = None,
+        *,
+        align_reference: bool = True,
+    ) -> None:
+        """(Re)start on a robot at ``q, dq`` that applies ``tau_prev``."""
+        ...
+
+    def compute(
+        self, t_s: float, q_rad: FloatArray, dq_rad_per_s: FloatArray, tau_ext_Nm: FloatArray
+    ) -> FloatArray:
+        """One tick; returns the limited torque (owned buffer)."""
+        ...
+
+
+def make_controller(params: ControllerParams, trajectory: SineTrajectory, dt_s: float) -> Controller:
+    """Build the controller the parameters describe."""
+    if isinstance(params, RabicParams):
+        return RabicController(params, trajectory, dt_s)
+    if isinstance(params, PDParams):
+        return PDController(params, trajectory, dt_s)
+    raise TypeError(f"unknown parameter type {type(params).__name__}")

@@ -1,0 +1,88 @@
+"""Reference model, limiter and trajectories."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+
+from controller_service.impedance import ReferenceModel
+from controller_service.limits import TorqueLimiter
+from controller_service.params import ImpedanceParams, LimitParams
+from controller_service.trajectories import paper_fr3_trajectory, paper_wmm_trajectory
+
+DT = 1e-3
+
+
+def test_reference_equals_desired_without_contact() -> None:
+    model = ReferenceModel(ImpedanceParams(dof=2, Mr=(1.0, 1.0), Br=(20.0, 6.0), Kr=(1.0, 10.0), tau_d=(0.0, 0.0)))
+    model.reset()
+    traj = np.array([[0.3, -1.0], [0.1, 0.2], [0.0, 0.5]])
+    for _ in range(1000):
+        model.update(traj, np.zeros(2))
+        model.advance(DT)
+    np.testing.assert_array_equal(model.ref, traj)
+
+
+def test_reference_yields_to_external_torque() -> None:
+    # steady state of Mr δ̈ + Br δ̇ + Kr δ = −τext:  δ = −τext / Kr (moves away from the obstacle)
+    model = ReferenceModel(ImpedanceParams(dof=1, Mr=(1.0,), Br=(6.0,), Kr=(10.0,), tau_d=(0.0,)))
+    model.reset()
+    traj = np.zeros((3, 1))
+    for _ in range(20000):
+        model.update(traj, np.array([2.0]))
+        model.advance(DT)
+    assert abs(model.delta[0] - (-0.2)) < 1e-4
+
+
+def test_limiter_saturation_and_rate() -> None:
+    lim = TorqueLimiter(LimitParams(dof=2, tau_max_Nm=(5.0, 2.0), tau_rate_max_Nm_per_s=1000.0), DT)
+    lim.reset(np.array([0.0, 1.9]))
+    out = lim.apply(np.array([3.0, 9.0]))
+    np.testing.assert_allclose(out, [1.0, 2.0])
+    assert lim.limited.tolist() == [True, True]
+    out = lim.apply(np.array([1.5, 2.0]))
+    np.testing.assert_allclose(out, [1.5, 2.0])
+    assert not lim.any_limited
+    free = TorqueLimiter(LimitParams(dof=1, tau_max_Nm=(5.0,)), DT)
+    assert free.apply(np.array([-7.0]))[0] == -5.0 and free.any_limited
+
+
+def test_trajectory_derivatives_by_finite_differences() -> None:
+    for traj in (paper_wmm_trajectory(), paper_fr3_trajectory()):
+        ev = traj.evaluator()
+        h = 1e-5
+        for t in (0.0, 0.37, 4.2, 13.2):
+            ev.evaluate(t + h)
+            qp, dqp = ev.q.copy(), ev.dq.copy()
+            ev.evaluate(max(t - h, 0.0))
+            qm, dqm = ev.q.copy(), ev.dq.copy()
+            span = t + h - max(t - h, 0.0)
+            ev.evaluate(t)
+            np.testing.assert_allclose(ev.dq, (qp - qm) / span, atol=1e-4)
+            np.testing.assert_allclose(ev.ddq, (dqp - dqm) / span, atol=1e-3)
+
+
+def test_paper_trajectories_values() -> None:
+    ev = paper_wmm_trajectory().evaluator()
+    ev.evaluate(0.0)
+    np.testing.assert_allclose(ev.q, [0, 0, 0, 0, 1.7, -2.35, 0, 2.35, 0.23], atol=1e-12)
+    np.testing.assert_allclose(ev.dq[:3], [8 * 0.2 * np.pi / 2.5] * 2 + [1.2 * 0.3 * np.pi / 2.5])
+    ev = paper_fr3_trajectory().evaluator()
+    ev.evaluate(5.0)
+    w = 2 * np.pi / 20
+    expected = 0.7 * np.sin(w * 5) * (1 - np.exp(-w * 5) * (1 + w * 5))
+    np.testing.assert_allclose(ev.q, [expected, 0.38, 1.01, -2.3, -0.51, 2.45, 1.17])
+
+
+def test_math_imports_nothing_but_numpy() -> None:
+    code = (
+        "import sys\n"
+        "import controller_service.rabic, controller_service.pd, controller_service.base\n"
+        "import controller_service.params, controller_service.trajectories\n"
+        "bad = [m for m in ('zenoh', 'mujoco', 'viser', 'msgpack', 'matplotlib') if m in sys.modules]\n"
+        "print(','.join(bad))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""

@@ -1,0 +1,137 @@
+"""RABIC on a 1-DoF plant with unknown inertia, gravity and a bounded disturbance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controller_service.params import ImpedanceParams, LimitParams, RabicParams, load_shipped
+from controller_service.rabic import RabicController
+from controller_service.trajectories import SineTrajectory, paper_fr3_trajectory
+
+DT = 1e-3
+
+
+def one_dof_params(k1: float, k2: float, **kw: object) -> RabicParams:
+    return RabicParams(
+        name="test",
+        dof=1,
+        impedance=ImpedanceParams(dof=1, Mr=(1.0,), Br=(20.0,), Kr=(1.0,), tau_d=(0.0,)),
+        limits=LimitParams(dof=1, tau_max_Nm=(200.0,)),
+        k1=(k1,),
+        k2=(k2,),
+        mu=(5.0,),
+        rho_phi=(50.0,),
+        rho_psi=(0.1,),
+        sigma_phi=(0.005,),
+        sigma_psi=(0.005,),
+        D_hat=(1.0,),
+        **kw,  # type: ignore[arg-type]
+    )
+
+
+SINE = SineTrajectory(
+    name="sine", offset_rad=(0.2,), amplitude_rad=(0.5,), omega_rad_per_s=(1.0,), smooth_start=(False,)
+)
+
+
+def simulate(params: RabicParams, seconds: float = 20.0) -> dict[str, np.ndarray]:
+    """Plant: D θ̈ = τ − m g l sin θ − b θ̇ + d(t), with D, m g l, b, d unknown to the controller."""
+    ctrl = RabicController(params, SINE, DT)
+    inertia, mgl, damping = 2.5, 4.0, 0.3
+    q = np.array([0.2])
+    dq = np.array([0.5])
+    ctrl.reset(0.0, q, dq)
+    steps = int(seconds / DT)
+    e = np.zeros(steps)
+    v = np.zeros(steps)
+    tau = np.zeros(steps)
+    tau_ext = np.zeros(1)
+    for k in range(steps):
+        t = k * DT
+        u = ctrl.compute(t, q, dq, tau_ext)[0]
+        dist = 0.8 * math.sin(3.0 * t) + 0.3 * math.copysign(1.0, math.sin(0.7 * t))
+        ddq = (u - mgl * math.sin(q[0]) - damping * dq[0] + dist) / inertia
+        dq = dq + DT * ddq
+        q = q + DT * dq
+        e[k] = ctrl.e[0]
+        v[k] = ctrl.lyapunov()[0]
+        tau[k] = u
+    return {"e": e, "V": v, "tau": tau}
+
+
+def test_tracks_reference_with_unknown_dynamics() -> None:
+    out = simulate(one_dof_params(2.0, 2.0))
+    tail = np.abs(out["e"][-5000:])
+    assert np.all(np.isfinite(out["e"]))
+    assert tail.max() < 0.05, f"ultimate |e| {tail.max():.4f} rad"
+
+
+def test_ultimate_bound_shrinks_with_gains() -> None:
+    low = np.abs(simulate(one_dof_params(1.0, 1.0))["e"][-5000:]).max()
+    high = np.abs(simulate(one_dof_params(8.0, 8.0))["e"][-5000:]).max()
+    assert high < 0.7 * low, f"bound {low:.4g} -> {high:.4g} rad"
+
+
+def test_lyapunov_function_stays_bounded() -> None:
+    out = simulate(one_dof_params(2.0, 2.0), seconds=30.0)
+    v = out["V"]
+    assert np.all(np.isfinite(v))
+    # practical stability: V does not grow in the second half of the run
+    assert v[len(v) // 2 :].max() <= 1.5 * v[: len(v) // 2].max() + 1e-6
+
+
+@pytest.mark.parametrize("l_exp", [0.6, 0.75, 0.999])
+def test_no_nan_at_zero_xi1_and_z(l_exp: float) -> None:
+    ctrl = RabicController(one_dof_params(2.0, 2.0, l=l_exp), SINE, DT)
+    q = np.array([0.2])
+    dq = np.array([0.5])
+    ctrl.reset(0.0, q, dq)  # aligned: e = ξ1 = ξ2 = z = 0 exactly
+    tau = ctrl.compute(0.0, q, dq, np.zeros(1))
+    assert ctrl.xi1[0] == 0.0 and ctrl.z[0] == 0.0
+    assert np.all(np.isfinite(tau)) and abs(tau[0]) < 1e-9
+    assert np.all(np.isfinite(ctrl.phi_hat)) and np.all(np.isfinite(ctrl.psi_hat))
+
+
+def test_restart_on_moving_robot_has_no_torque_jump() -> None:
+    params = load_shipped("paper_fr3_rabic")
+    assert isinstance(params, RabicParams)
+    ctrl = RabicController(params, paper_fr3_trajectory(), DT)
+    rng = np.random.default_rng(1)
+    q = np.array([0.3, 0.38, 1.01, -2.3, -0.51, 2.45, 1.17]) + rng.normal(0, 0.05, 7)
+    dq = rng.normal(0, 0.3, 7)
+    tau_prev = rng.normal(0, 2.0, 7)
+    ctrl.reset(7.3, q, dq, tau_prev)
+    tau = ctrl.compute(7.3, q, dq, np.zeros(7)).copy()
+    # the rate limiter (1000 Nm/s) bounds the first step relative to what the robot applied
+    assert np.max(np.abs(tau - tau_prev)) <= 1.0 + 1e-9
+    # and with e = ξ = z = 0 the law itself asks for almost nothing
+    assert np.max(np.abs(ctrl.e)) < 1e-12
+
+
+def test_psi_hat_never_negative_and_phi_bound_clamps() -> None:
+    ctrl = RabicController(one_dof_params(2.0, 2.0, phi_bound=0.5), SINE, DT)
+    q, dq = np.array([1.0]), np.array([0.0])
+    ctrl.reset(0.0, np.array([0.2]), np.array([0.5]))
+    for k in range(3000):
+        ctrl.compute(k * DT, q, dq, np.zeros(1))
+    assert np.all(ctrl.psi_hat >= 0.0)
+    assert np.max(np.abs(ctrl.phi_hat)) <= 0.5
+
+
+def test_anti_windup_freezes_integral_under_saturation() -> None:
+    params = one_dof_params(2.0, 2.0)
+    limited = RabicParams(
+        **{**{f: getattr(params, f) for f in params.__dataclass_fields__}, "limits": LimitParams(dof=1, tau_max_Nm=(0.5,))}
+    )
+    ctrl = RabicController(limited, SINE, DT)
+    q, dq = np.array([2.0]), np.array([0.0])
+    ctrl.reset(0.0, np.array([0.2]), np.array([0.5]))
+    ctrl.compute(0.0, q, dq, np.zeros(1))
+    before = ctrl.xi1_offset.copy()
+    for k in range(1, 500):
+        ctrl.compute(k * DT, q, dq, np.zeros(1))
+        assert ctrl.limiter.limited[0]
+    np.testing.assert_array_equal(ctrl.xi1_offset, before)
