@@ -1,0 +1,468 @@
+"""Shared machinery of the MuJoCo robot emulators (libfranka torque-mode semantics).
+
+One :meth:`MujocoRobot.step` is one 1 ms control period:
+
+1. check the user torque (finite, shape) — a bad command raises and changes nothing;
+2. clip it to ``±τmax`` and (if set) its change to ``τ̇max · Δt`` from the last applied torque;
+3. add the robot's own gravity compensation ``g(q)`` on the arm joints (gravity only, exact
+   at the current configuration, from a scratch ``MjData`` with zero velocity);
+4. ``mj_step2`` (actuation, constraint solve, integration), then read the robot–environment
+   contact forces from the ``efc`` arrays (see :mod:`robot_emulator.contact`);
+5. ``mj_step1`` at the new state (kinematics, collisions), then fill the state.
+
+``mj_step1``/``mj_step2`` split one ``mj_step`` so the state read after a step is fresh
+(``q``, ``dq`` and the flange pose belong to the same instant) without a second
+``mj_forward``. The external torque follows libfranka's ``tau_ext_hat_filtered``: the
+negated generalized contact force (robot-on-environment positive), low-pass filtered.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from rabic_contract.errors import ParameterError
+from rabic_contract.robot import RobotMeta, RobotState, model_hash
+from robot_emulator.contact import ContactForces
+from robot_emulator.scenes import FLOOR_GEOM, OBSTACLE_BODY
+from robot_emulator.torque_limits import TorqueLimiter
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class RobotSpec:
+    """What a concrete emulator tells the shared machinery. Tuples are in command order.
+
+    Attributes:
+        robot_id: id used in key expressions.
+        model_name: ``"fr3"`` or ``"wmm"``.
+        scene_name: scene label reported in the meta.
+        joint_names: MuJoCo joint names, command order.
+        actuator_names: MuJoCo actuator names, same order (ids must be 0..dof-1).
+        tau_max_Nm: torque limits [Nm].
+        tau_rate_max_Nm_per_s: torque-rate limits [Nm/s]; ``inf`` = none.
+        q_min_rad, q_max_rad: position limits [rad] (``±inf`` for wheels).
+        dq_max_rad_per_s: velocity limits [rad/s] (reported, not enforced).
+        q_nominal_rad: default initial position [rad].
+        gravity_compensated: per joint, whether the robot adds ``g(q)`` to the command.
+        robot_root_body: every body in this body's subtree belongs to the robot.
+        arm_base_body: the flange pose is reported in this body's frame.
+        ee_site: flange site name.
+        tau_ext_cutoff_Hz: cutoff of the first-order low-pass on ``tau_ext`` [Hz].
+        brake_gain: brake damping κ as a fraction of the per-step dead-beat gain, in
+            (0, 2/dof) (see :meth:`MujocoRobot.brake`).
+    """
+
+    robot_id: str
+    model_name: str
+    scene_name: str
+    joint_names: tuple[str, ...]
+    actuator_names: tuple[str, ...]
+    tau_max_Nm: tuple[float, ...]
+    tau_rate_max_Nm_per_s: tuple[float, ...]
+    q_min_rad: tuple[float, ...]
+    q_max_rad: tuple[float, ...]
+    dq_max_rad_per_s: tuple[float, ...]
+    q_nominal_rad: tuple[float, ...]
+    gravity_compensated: tuple[bool, ...]
+    robot_root_body: str
+    arm_base_body: str
+    ee_site: str
+    tau_ext_cutoff_Hz: float = 30.0
+    brake_gain: float = 0.2
+
+    def __post_init__(self) -> None:
+        n = len(self.joint_names)
+        for name in (
+            "actuator_names",
+            "tau_max_Nm",
+            "tau_rate_max_Nm_per_s",
+            "q_min_rad",
+            "q_max_rad",
+            "dq_max_rad_per_s",
+            "q_nominal_rad",
+            "gravity_compensated",
+        ):
+            if len(getattr(self, name)) != n:
+                raise ParameterError(name, f"length {len(getattr(self, name))}", f"length {n}")
+        if not (math.isfinite(self.tau_ext_cutoff_Hz) and 0 < self.tau_ext_cutoff_Hz <= 500):
+            raise ParameterError(
+                "tau_ext_cutoff_Hz", f"got {self.tau_ext_cutoff_Hz!r}", "0 < f <= 500 [Hz]"
+            )
+        if not (math.isfinite(self.brake_gain) and 0 < self.brake_gain < 2 / n):
+            raise ParameterError("brake_gain", f"got {self.brake_gain!r}", f"0 < κ < 2/{n}")
+        if not self.robot_id:
+            raise ParameterError("robot_id", "empty", "a non-empty id")
+
+
+def _subtree(model: mujoco.MjModel, root: int) -> set[int]:
+    bodies = {root}
+    for b in range(root + 1, model.nbody):  # children come after parents in MuJoCo
+        if int(model.body_parentid[b]) in bodies:
+            bodies.add(b)
+    return bodies
+
+
+def _joint_view(buffer: FloatArray, idx: NDArray[np.intp]) -> FloatArray | None:
+    """A slice view of ``buffer[idx]`` if ``idx`` is contiguous, else None."""
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return buffer[int(idx[0]) : int(idx[0]) + idx.size]
+    return None
+
+
+def _gather(
+    view: FloatArray | None, buffer: FloatArray, idx: NDArray[np.intp], out: FloatArray
+) -> None:
+    if view is not None:
+        np.copyto(out, view)
+    else:
+        np.take(buffer, idx, out=out)
+
+
+def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
+    i = int(mujoco.mj_name2id(model, obj, name))
+    if i < 0:
+        raise ParameterError("name", f"no {obj.name} named {name!r}", "a name in the model")
+    return i
+
+
+class MujocoRobot:
+    """A MuJoCo model driven like a torque-controlled Franka; base of the emulators.
+
+    Implements :class:`rabic_contract.robot.RobotBackend`. Subclasses may override
+    :meth:`_place_initial` (initial state beyond the commanded joints) and
+    :meth:`_map_external` (generalized contact force to command-joint torque).
+    """
+
+    def __init__(self, xml: str, spec: RobotSpec) -> None:
+        """Compile the model and set up buffers.
+
+        Args:
+            xml: complete MJCF text (dense Jacobian, 1 ms timestep).
+            spec: joint order, limits and options.
+        """
+        self._spec = spec
+        self._xml = xml
+        m = mujoco.MjModel.from_xml_string(xml)
+        self._m = m
+        self._d = mujoco.MjData(m)
+        self._grav_data = mujoco.MjData(m)  # scratch: q copied in, qvel stays zero
+        self.dof = len(spec.joint_names)
+        dt = float(m.opt.timestep)
+        self._dt = dt
+
+        jids = [_id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in spec.joint_names]
+        self._qadr = np.array([m.jnt_qposadr[j] for j in jids], dtype=np.intp)
+        self._vadr = np.array([m.jnt_dofadr[j] for j in jids], dtype=np.intp)
+        aids = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in spec.actuator_names]
+        if aids != list(range(self.dof)) or m.nu != self.dof:
+            raise ParameterError("actuator_names", f"ids {aids}", "ids 0..dof-1 in command order")
+        self._grav_mask = np.array(spec.gravity_compensated, dtype=np.float64)
+        self._any_grav = bool(self._grav_mask.any())
+        self._ones = np.ones(self.dof)
+        if self._grav_mask.all():
+            self._grav_mask = self._ones  # identity: lets _gravity skip the multiply
+        self._cmd_rows = np.arange(self.dof)
+
+        root = _id(m, mujoco.mjtObj.mjOBJ_BODY, spec.robot_root_body)
+        self._robot_bodies = frozenset(_subtree(m, root))
+        robot_geoms = np.array([int(b) in self._robot_bodies for b in m.geom_bodyid], dtype=bool)
+        floor = np.zeros(m.ngeom, dtype=bool)
+        floor_id = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM))
+        if floor_id >= 0:
+            floor[floor_id] = True
+        self._robot_geom_mask = robot_geoms
+        obstacle = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, OBSTACLE_BODY))
+        self._obstacle = obstacle if obstacle >= 0 else None
+        tracked = np.asarray(m.geom_bodyid) == obstacle if obstacle >= 0 else None
+        self._contacts = ContactForces(m, robot_geoms, floor, tracked)
+
+        self._limiter = TorqueLimiter(
+            np.array(spec.tau_max_Nm), np.array(spec.tau_rate_max_Nm_per_s), dt
+        )
+        self._alpha = 1.0 - math.exp(-2.0 * math.pi * spec.tau_ext_cutoff_Hz * dt)
+        self._decay = 1.0 - self._alpha
+
+        # Fixed-size views into MjData (its buffers never move).
+        d = self._d
+        self._ctrl = d.ctrl
+        self._q_view = _joint_view(d.qpos, self._qadr)
+        self._dq_view = _joint_view(d.qvel, self._vadr)
+        self._arm_base = _id(m, mujoco.mjtObj.mjOBJ_BODY, spec.arm_base_body)
+        site = _id(m, mujoco.mjtObj.mjOBJ_SITE, spec.ee_site)
+        self._R0 = d.xmat[self._arm_base].reshape(3, 3)
+        self._p0 = d.xpos[self._arm_base]
+        self._Rs = d.site_xmat[site].reshape(3, 3)
+        self._ps = d.site_xpos[site]
+
+        self._obstacle_pos0 = np.zeros(3)
+        self._obstacle_min_half_m = 0.0
+        if self._obstacle is not None:
+            g = int(m.body_geomadr[self._obstacle])
+            self._obstacle_min_half_m = float(np.min(m.geom_size[g]))
+
+        # Per-step buffers.
+        n = self.dof
+        self._tau_cmd = np.zeros(n)
+        self._tau_meas = np.zeros(n)
+        self._grav = np.zeros(n)
+        self._ext_raw = np.zeros(n)
+        self._ext_tmp = np.zeros(n)
+        self._rne = np.zeros(m.nv)
+        self._rne_view = _joint_view(self._rne, self._vadr)
+        self._p_tmp = np.zeros(3)
+        self._brake_rhs = np.zeros((n, m.nv))
+        self._brake_rhs[self._cmd_rows, self._vadr] = 1.0
+        self._brake_sol = np.zeros((n, m.nv))
+        self._brake_D = np.zeros(n)
+        self._state = RobotState(dof=n)
+        self._pose = self._state.pose_ee.reshape(4, 4).T  # column-major view of pose_ee
+
+        self._meta = RobotMeta(
+            robot_id=spec.robot_id,
+            model=spec.model_name,
+            joint_names=spec.joint_names,
+            tau_max_Nm=spec.tau_max_Nm,
+            tau_rate_max_Nm_per_s=spec.tau_rate_max_Nm_per_s,
+            q_min_rad=spec.q_min_rad,
+            q_max_rad=spec.q_max_rad,
+            dq_max_rad_per_s=spec.dq_max_rad_per_s,
+            period_ns=round(dt * 1e9),
+            gravity_compensated=self._any_grav,
+            model_hash=model_hash(xml),
+            scene=spec.scene_name,
+        )
+        self._bind()
+        self.reset()
+
+    # ----------------------------------------------------------------- properties
+
+    @property
+    def meta(self) -> RobotMeta:
+        """Static description."""
+        return self._meta
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        """The compiled model (read-only use: e.g. a 3D viewer)."""
+        return self._m
+
+    @property
+    def data(self) -> mujoco.MjData:
+        """The live simulation data (read-only use)."""
+        return self._d
+
+    @property
+    def xml(self) -> str:
+        """The MJCF text the model was compiled from."""
+        return self._xml
+
+    @property
+    def robot_geom_ids(self) -> tuple[int, ...]:
+        """Ids of the geoms that belong to the robot."""
+        return tuple(int(i) for i in np.flatnonzero(self._robot_geom_mask))
+
+    def robot_geom_names(self) -> tuple[str, ...]:
+        """Names of the geoms that belong to the robot."""
+        return tuple(self._m.geom(i).name for i in self.robot_geom_ids)
+
+    # ----------------------------------------------------------------- backend API
+
+    def reset(self, q0: FloatArray | None = None, dq0: FloatArray | None = None) -> RobotState:
+        """Put the robot in its initial state; deterministic.
+
+        Args:
+            q0: joint positions [rad], shape (dof,); default: the nominal pose.
+            dq0: joint velocities [rad/s], shape (dof,); default: zero.
+
+        Returns:
+            The state (owned by the backend; copy to keep).
+
+        Raises:
+            ParameterError: on a wrong shape or non-finite values.
+        """
+        q = np.array(self._spec.q_nominal_rad) if q0 is None else self._checked("q0", q0)
+        dq = np.zeros(self.dof) if dq0 is None else self._checked("dq0", dq0)
+        m, d = self._m, self._d
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_resetData(m, self._grav_data)
+        self._place_initial(q, dq)
+        self._limiter.reset()
+        self._state.tau_ext_Nm.fill(0.0)
+        self._tau_cmd.fill(0.0)
+        self._tau_meas.fill(0.0)
+        self._state.tick = 0
+        self._state.contact_force_N = 0.0
+        mujoco.mj_step1(m, d)
+        if self._obstacle is not None:
+            np.copyto(self._obstacle_pos0, d.xpos[self._obstacle])
+        self._fill_state(limited=False)
+        return self._state
+
+    def state(self) -> RobotState:
+        """The current state (owned by the backend; copy to keep)."""
+        return self._state
+
+    def step(self, tau_Nm: FloatArray) -> RobotState:
+        """Apply the user torque for one period (robot adds gravity compensation).
+
+        Args:
+            tau_Nm: desired joint torque without gravity [Nm], shape (dof,).
+
+        Returns:
+            The new state (owned by the backend; copy to keep).
+
+        Raises:
+            ParameterError: (a ``ValueError``) on a wrong shape or non-finite entries;
+                nothing is changed then.
+        """
+        self._limiter.check(tau_Nm)
+        limited = self._limiter.apply(tau_Nm, self._tau_cmd)
+        self._advance(self._grav_mask if self._any_grav else None)
+        self._state.tick += 1
+        self._fill_state(limited)
+        return self._state
+
+    def brake(self) -> RobotState:
+        """One period of safe stop: joint damping ``−D q̇`` (clipped) plus gravity comp.
+
+        ``D_i = κ / (Δt (M⁻¹)_ii)`` at the current configuration (κ = ``brake_gain``). The
+        explicit damping is stable if the eigenvalues of ``Δt D M⁻¹`` stay below 2; they are
+        bounded by its trace, ``dof · κ``, hence κ < 2/dof (default 0.2: at most 1.8 for 9
+        joints), light wrist joints and wheels included. Gravity compensation is applied to
+        all arm joints even if the robot otherwise runs without it: a stop must hold the arm.
+
+        Returns:
+            The new state (owned by the backend; copy to keep).
+        """
+        m, d = self._m, self._d
+        mujoco.mj_solveM(m, d, self._brake_sol, self._brake_rhs)
+        inv_diag = self._brake_sol[self._cmd_rows, self._vadr]
+        np.divide(self._spec.brake_gain / self._dt, inv_diag, out=self._brake_D)
+        _gather(self._dq_view, d.qvel, self._vadr, self._tau_cmd)
+        np.multiply(self._tau_cmd, self._brake_D, out=self._tau_cmd)
+        np.negative(self._tau_cmd, out=self._tau_cmd)
+        tau_max = self._limiter.tau_max_Nm
+        np.clip(self._tau_cmd, -tau_max, tau_max, out=self._tau_cmd)
+        self._limiter.set_applied(self._tau_cmd)
+        self._advance(self._brake_grav_mask())
+        self._state.tick += 1
+        self._fill_state(limited=False)
+        return self._state
+
+    def scene_observation(self) -> dict[str, Any]:
+        """Scene quantities for metrics.
+
+        Returns:
+            ``contact_force_N`` always; with an obstacle also ``box_pos_m`` (3 floats [m]),
+            ``box_quat`` (w, x, y, z), ``box_tilt_deg`` (box z axis vs world z [deg]),
+            ``box_on_support`` (centre not dropped by more than half its smallest half-size),
+            ``box_displacement_m`` (distance from its initial position [m]),
+            ``box_contact_force_N`` (robot–box contact force only [N]).
+        """
+        obs: dict[str, Any] = {"contact_force_N": float(self._state.contact_force_N)}
+        if self._obstacle is None:
+            return obs
+        d = self._d
+        b = self._obstacle
+        pos = d.xpos[b]
+        cos_tilt = float(np.clip(d.xmat[b][8], -1.0, 1.0))
+        obs.update(
+            box_pos_m=[float(v) for v in pos],
+            box_quat=[float(v) for v in d.xquat[b]],
+            box_tilt_deg=math.degrees(math.acos(cos_tilt)),
+            box_on_support=bool(pos[2] >= self._obstacle_pos0[2] - 0.5 * self._obstacle_min_half_m),
+            box_displacement_m=float(np.linalg.norm(pos - self._obstacle_pos0)),
+            box_contact_force_N=self._contacts.tracked_force_N,
+        )
+        return obs
+
+    def close(self) -> None:
+        """Nothing to release (MuJoCo memory goes with the object)."""
+
+    # ----------------------------------------------------------------- hooks
+
+    def _bind(self) -> None:
+        """Look up subclass-specific ids in ``self._m``/``self._d`` (before the first reset)."""
+
+    def _place_initial(self, q: FloatArray, dq: FloatArray) -> None:
+        """Write the initial joint state into ``self._d`` (after ``mj_resetData``)."""
+        self._d.qpos[self._qadr] = q
+        self._d.qvel[self._vadr] = dq
+
+    def _map_external(self, qfrc_env: FloatArray, out: FloatArray) -> None:
+        """Generalized force of the environment on the robot -> command joints [Nm].
+
+        Args:
+            qfrc_env: shape (nv,).
+            out: shape (dof,).
+        """
+        np.take(qfrc_env, self._vadr, out=out)
+
+    def _brake_grav_mask(self) -> FloatArray:
+        """Joints that get gravity compensation while braking (default: as in ``step``)."""
+        return self._grav_mask
+
+    # ----------------------------------------------------------------- internals
+
+    def _checked(self, name: str, x: FloatArray) -> FloatArray:
+        a = np.asarray(x, dtype=np.float64)
+        if a.shape != (self.dof,) or not np.all(np.isfinite(a)):
+            raise ParameterError(name, f"shape {a.shape}", f"finite floats, shape ({self.dof},)")
+        return a.copy()
+
+    def _gravity(self, mask: FloatArray) -> None:
+        """``self._grav`` = gravity torque at the current ``q`` on the joints in ``mask``."""
+        g = self._grav_data
+        np.copyto(g.qpos, self._d.qpos)
+        mujoco.mj_kinematics(self._m, g)
+        mujoco.mj_comPos(self._m, g)
+        mujoco.mj_rne(self._m, g, 0, self._rne)
+        _gather(self._rne_view, self._rne, self._vadr, self._grav)
+        if mask is not self._ones:
+            np.multiply(self._grav, mask, out=self._grav)
+
+    def _advance(self, gravity_mask: FloatArray | None) -> None:
+        """Apply ``self._tau_cmd`` (+ gravity on ``gravity_mask``) for one step."""
+        m, d = self._m, self._d
+        if gravity_mask is not None:
+            self._gravity(gravity_mask)
+            np.add(self._tau_cmd, self._grav, out=self._tau_meas)
+        else:
+            np.copyto(self._tau_meas, self._tau_cmd)
+        np.copyto(self._ctrl, self._tau_meas)
+        mujoco.mj_step2(m, d)
+        st = self._state
+        st.contact_force_N = self._contacts.update(d)
+        ext = st.tau_ext_Nm
+        if self._contacts.n_contacts:
+            raw = self._ext_raw
+            self._map_external(self._contacts.qfrc_env, raw)
+            np.negative(raw, out=raw)  # robot-on-environment positive
+            np.subtract(raw, ext, out=self._ext_tmp)
+            self._ext_tmp *= self._alpha
+            ext += self._ext_tmp
+        else:  # same first-order filter with a zero input
+            ext *= self._decay
+        mujoco.mj_step1(m, d)
+
+    def _fill_state(self, limited: bool) -> None:
+        d, st = self._d, self._state
+        st.time_s = float(d.time)
+        _gather(self._q_view, d.qpos, self._qadr, st.q_rad)
+        _gather(self._dq_view, d.qvel, self._vadr, st.dq_rad_per_s)
+        np.copyto(st.tau_cmd_Nm, self._tau_cmd)
+        np.copyto(st.tau_measured_Nm, self._tau_meas)
+        np.matmul(self._R0.T, self._Rs, out=self._pose[:3, :3])
+        np.subtract(self._ps, self._p0, out=self._p_tmp)
+        np.matmul(self._R0.T, self._p_tmp, out=self._pose[:3, 3])
+        st.torque_limited = limited
+        st.mode = "move"
+        st.reflex = False
+        st.success_rate = 1.0

@@ -1,0 +1,425 @@
+"""Scene builders: complete MJCF text for the FR3 (Scenarios C/D) and the WMM (A/B) scenes.
+
+All geometry lives in two frozen parameter classes, :class:`FR3SceneParams` and
+:class:`WMMSceneParams`, so scenes can be tuned without touching the builders. Geom and body
+names used by the emulators are module constants (``FLOOR_GEOM``, ``OBSTACLE_BODY`` ...).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from rabic_contract.errors import ParameterError
+from robot_emulator.fr3_model import (
+    ENV_CONAFFINITY,
+    ENV_CONTYPE,
+    OPTIONS_XML,
+    ROBOT_CONAFFINITY,
+    ROBOT_CONTYPE,
+    arm_fragment,
+)
+
+FLOOR_GEOM = "floor"
+OBSTACLE_BODY = "obstacle"  # the free box the robot pushes (FR3: the 1.766 kg box; WMM: red)
+SUPPORT_GEOM = "support"  # what the obstacle rests on (FR3: pedestal; WMM: yellow box)
+BASE_BODY = "wmm_base"
+BASE_JOINT = "wmm_base_free"
+WHEEL_JOINTS = ("wheel_right", "wheel_left")
+WHEEL_ACTUATORS = ("wheel_right_motor", "wheel_left_motor")
+
+_Vec2 = tuple[float, float]
+_Vec3 = tuple[float, float, float]
+
+
+def _f(values: tuple[float, ...]) -> str:
+    return " ".join(f"{v:.10g}" for v in values)
+
+
+def _yaw_quat(yaw_rad: float) -> tuple[float, float, float, float]:
+    return (math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2))
+
+
+def _check_positive(name: str, values: tuple[float, ...]) -> None:
+    if not all(math.isfinite(v) and v > 0 for v in values):
+        raise ParameterError(name, f"got {values!r}", "finite values > 0")
+
+
+def _check_finite(name: str, values: tuple[float, ...]) -> None:
+    if not all(math.isfinite(v) for v in values):
+        raise ParameterError(name, f"got {values!r}", "finite values")
+
+
+def _box_inertia(mass_kg: float, size_m: _Vec3) -> _Vec3:
+    x, y, z = size_m
+    return (
+        mass_kg * (y * y + z * z) / 12,
+        mass_kg * (x * x + z * z) / 12,
+        mass_kg * (x * x + y * y) / 12,
+    )
+
+
+def _floor_xml() -> str:
+    return (
+        f'<geom name="{FLOOR_GEOM}" type="plane" size="5 5 0.1" contype="{ENV_CONTYPE}" '
+        f'conaffinity="{ENV_CONAFFINITY}" friction="1 0.005 0.0001" rgba="0.75 0.75 0.75 1"/>'
+    )
+
+
+def _header(name: str, defaults: str) -> str:
+    return (
+        f'<mujoco model="{name}"><compiler angle="radian" autolimits="true"/>{OPTIONS_XML}'
+        '<visual><global offwidth="1280" offheight="720"/></visual>'
+        f"<default>{defaults}"
+        f'<default class="env"><geom contype="{ENV_CONTYPE}" conaffinity="{ENV_CONAFFINITY}" '
+        'condim="3"/></default></default>'
+        '<worldbody><light pos="0 0 3" dir="0 0 -1" directional="true"/>'
+    )
+
+
+# --------------------------------------------------------------------------------------
+# FR3, Scenarios C/D
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class FR3SceneParams:
+    """Geometry of the fixed-base FR3 scene with the Scenario C/D obstacle.
+
+    The arm stands at the origin on the floor. The obstacle is a free box of the paper's
+    1.766 kg resting on a fixed pedestal, placed in the sweep of the wrist while joint 1
+    moves negative along the Scenario C/D trajectory
+    ``θd1(t) = 0.7 sin(ωt)(1 − exp(−ωt)(1 + ωt))``, ``θd2..7 = 0.38, 1.01, −2.3, −0.51, 2.45,
+    1.17``. At that pose the wrist (link 6 housing, link 7) is 0.44–0.52 m from the joint-1
+    axis at heights 0.25–0.42 m, the flange pointing down, and moves tangentially. The box
+    centre sits at radius 0.48 m, azimuth 0.025 rad, its x axis radial (yaw = azimuth), so
+    the wrist pushes square onto its +y face. A kinematic sweep of θ1 (other joints at
+    θd) puts the first contact, link-6 housing on the box face at (0.40, 0.16, 0.36) m,
+    at θ1 = −0.40 rad (t ≈ 12.2 s on the desired trajectory), before the paper's PD peak
+    at θ1 ≈ −0.54 rad (t ≈ 13.2 s). Nothing touches the box during the positive sweep.
+
+    Friction arithmetic (default ``box_friction`` 0.6, which wins all the box's contacts
+    through its geom priority): sliding needs ``μ m g = 0.6 · 1.766 · 9.81 ≈ 10.4 N``; the
+    contact is 0.44 m from the joint-1 axis, so joint 1 needs about
+    ``10.4 N · 0.44 m ≈ 4.5 Nm`` to keep the box sliding — just under the paper's PD peak of
+    −5.0 Nm. The push acts ~0.16 m above the box bottom, so ``μ h ≈ 0.10 m`` stays below
+    the box's half-width along the push (0.15 m): the box slides rather than topples.
+
+    Attributes:
+        no_obstacle: leave out the box and the pedestal (free-space runs).
+        box_size_m: full box size along its own (radial, tangential, vertical) axes [m].
+        box_mass_kg: box mass [kg].
+        box_friction: sliding friction coefficient of the box (all its contacts).
+        box_xy_m: box centre in the world (= the arm's link0 frame) [m].
+        box_yaw_rad: box yaw about world z [rad].
+        pedestal_height_m: top of the fixed pedestal [m]; 0 puts the box on the floor.
+        pedestal_size_xy_m: pedestal footprint [m], centred under the box.
+    """
+
+    no_obstacle: bool = False
+    box_size_m: _Vec3 = (0.24, 0.30, 0.20)
+    box_mass_kg: float = 1.766
+    box_friction: float = 0.6
+    box_xy_m: _Vec2 = (0.4799, 0.0120)
+    box_yaw_rad: float = 0.025
+    pedestal_height_m: float = 0.20
+    pedestal_size_xy_m: _Vec2 = (0.50, 0.50)
+
+    def __post_init__(self) -> None:
+        _check_positive("box_size_m", self.box_size_m)
+        _check_positive("box_mass_kg", (self.box_mass_kg,))
+        _check_positive("pedestal_size_xy_m", self.pedestal_size_xy_m)
+        _check_finite("box_xy_m", self.box_xy_m)
+        _check_finite("box_yaw_rad", (self.box_yaw_rad,))
+        if not (math.isfinite(self.box_friction) and 0.0 <= self.box_friction <= 5.0):
+            raise ParameterError("box_friction", f"got {self.box_friction!r}", "0 <= μ <= 5")
+        if not (math.isfinite(self.pedestal_height_m) and 0.0 <= self.pedestal_height_m < 1.5):
+            raise ParameterError(
+                "pedestal_height_m", f"got {self.pedestal_height_m!r}", "0 <= h < 1.5 [m]"
+            )
+        if math.hypot(*self.box_xy_m) < 0.15:
+            raise ParameterError(
+                "box_xy_m", f"got {self.box_xy_m!r}", "at least 0.15 m from the arm"
+            )
+
+    @property
+    def box_center_m(self) -> _Vec3:
+        """Initial box centre, resting on the pedestal (or floor) [m]."""
+        return (*self.box_xy_m, self.pedestal_height_m + self.box_size_m[2] / 2)
+
+
+def fr3_scene_xml(params: FR3SceneParams | None = None, *, no_obstacle: bool | None = None) -> str:
+    """Complete MJCF of the fixed-base FR3 scene.
+
+    Args:
+        params: scene geometry; defaults to :class:`FR3SceneParams()`.
+        no_obstacle: if given, overrides ``params.no_obstacle``.
+
+    Returns:
+        MJCF text with a floor named ``floor``, the arm, and (unless ``no_obstacle``) a free
+        box body ``obstacle`` on a fixed pedestal geom ``support``.
+    """
+    p = params if params is not None else FR3SceneParams()
+    skip = p.no_obstacle if no_obstacle is None else no_obstacle
+    arm = arm_fragment((0.0, 0.0, 0.0), 0.0)
+    parts = [_header("fr3_scene", arm.defaults), _floor_xml(), arm.body]
+    if not skip:
+        bx, by, bz = p.box_center_m
+        q = _f(_yaw_quat(p.box_yaw_rad))
+        half = _f(tuple(s / 2 for s in p.box_size_m))
+        if p.pedestal_height_m > 0:
+            ph = p.pedestal_height_m / 2
+            parts.append(
+                f'<geom name="{SUPPORT_GEOM}" class="env" type="box" pos="{bx:.10g} {by:.10g} '
+                f'{ph:.10g}" quat="{q}" size="{_f(tuple(s / 2 for s in p.pedestal_size_xy_m))} '
+                f'{ph:.10g}" rgba="0.45 0.35 0.25 1"/>'
+            )
+        parts.append(
+            f'<body name="{OBSTACLE_BODY}" pos="{bx:.10g} {by:.10g} {bz:.10g}" quat="{q}">'
+            f'<freejoint name="{OBSTACLE_BODY}_free"/>'
+            f'<inertial pos="0 0 0" mass="{p.box_mass_kg:.10g}" '
+            f'diaginertia="{_f(_box_inertia(p.box_mass_kg, p.box_size_m))}"/>'
+            f'<geom name="{OBSTACLE_BODY}_geom" class="env" type="box" size="{half}" '
+            f'friction="{p.box_friction:.10g} 0.005 0.0001" priority="1" '
+            'rgba="0.85 0.2 0.2 1"/></body>'
+        )
+    parts.append(f"</worldbody><actuator>{arm.actuators}</actuator></mujoco>")
+    return "".join(parts)
+
+
+# --------------------------------------------------------------------------------------
+# WMM, Scenarios A/B
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class WMMSceneParams:
+    """Geometry of the wheeled mobile manipulator and its table scene (Scenarios A/B).
+
+    The base is a box with a free joint; its body frame sits at wheel-axle height midway
+    between the wheels, x = heading, so the differential-drive yaw axis passes through the
+    body origin. Both wheel hinges turn about the base's +y axis: equal positive wheel
+    angles roll the base forward along +x. The right wheel is at y = −half_track.
+
+    With the paper's trajectory the arm (link0 yawed by π on the base top) holds the flange
+    ~0.5 m to the base's −y side at z ≈ 0.73 m, pointing down; link 7 spans z ≈ 0.73–0.84 m
+    and sweeps +x (base drive plus joint 1). The red box top is at 0.81 m, so link 7 strikes
+    the upper 8 cm of the box's −x face. With the default red-box position the first
+    contact on the desired trajectory is at t ≈ 1.15 s (a kinematic check; a PD run with
+    the paper's Scenario-A gains touches at 1.154 s).
+
+    The table's near edge is at y = −0.40, 15 cm from the base side: pushing the box
+    yaws the base (the reaction acts ~0.45 m off its axis), and with the table edge any
+    closer the base corner runs into the table within ~1 s of the impact. The yellow box
+    (y −0.70…−0.40) sits on the table; the red box overhangs it by 5 cm toward the robot.
+
+    Attributes:
+        no_obstacle: leave out the table and both boxes.
+        base_size_m: base box (x, y, z) [m].
+        base_mass_kg: base mass [kg] (wheels and arm come on top).
+        base_top_z_m: height of the base's top face, where FR3 link0 stands [m].
+        base_xy_m: initial base position [m]; heading +x.
+        wheel_radius_m: driven wheel radius r [m].
+        wheel_width_m: wheel width [m].
+        wheel_mass_kg: mass of each wheel [kg].
+        half_track_m: wheel y offset b (wheels at y = ±b) [m].
+        wheel_friction: wheel–floor sliding friction.
+        wheel_armature_kg_m2: reflected rotor inertia of each geared wheel drive [kg m^2]
+            (e.g. a 1e-4 kg m^2 rotor through a 30:1 gear). Without it a slipping wheel has
+            only its own 0.01 kg m^2, and the paper's wheel kd = 24 is unstable at 1 ms
+            (kd Δt / I > 2, RABIC_NOTES.md): the wheel chatters between its torque limits.
+        caster_radius_m: frictionless caster sphere radius [m].
+        caster_x_m: caster x offsets (±) [m].
+        arm_yaw_rad: yaw of FR3 link0 on the base [rad].
+        table_xy_m: table centre [m].
+        table_size_m: table (x, y) footprint and top thickness [m].
+        table_top_z_m: height of the table top [m].
+        yellow_box_xy_m: yellow box centre (x, y) [m]; it stands on the table top.
+        yellow_box_size_m: yellow box full size [m].
+        yellow_box_mass_kg: yellow box mass [kg] (welded to the world).
+        red_box_xy_m: red box centre (x, y) [m]; it rests on the yellow box.
+        red_box_size_m: red box full size [m].
+        red_box_mass_kg: red box mass [kg] (paper: 2.5, 5 or 20).
+        red_box_friction: red box friction, given geom priority so it wins.
+    """
+
+    no_obstacle: bool = False
+    base_size_m: _Vec3 = (0.6, 0.5, 0.3)
+    base_mass_kg: float = 40.0
+    base_top_z_m: float = 0.40
+    base_xy_m: _Vec2 = (0.0, 0.0)
+    wheel_radius_m: float = 0.10
+    wheel_width_m: float = 0.05
+    wheel_mass_kg: float = 2.0
+    half_track_m: float = 0.25
+    wheel_friction: float = 1.0
+    wheel_armature_kg_m2: float = 0.1
+    caster_radius_m: float = 0.03
+    caster_x_m: float = 0.25
+    arm_yaw_rad: float = math.pi
+    table_xy_m: _Vec2 = (0.55, -0.65)
+    table_size_m: _Vec3 = (0.70, 0.50, 0.04)
+    table_top_z_m: float = 0.40
+    yellow_box_xy_m: _Vec2 = (0.55, -0.55)
+    yellow_box_size_m: _Vec3 = (0.40, 0.30, 0.25)
+    yellow_box_mass_kg: float = 25.0
+    red_box_xy_m: _Vec2 = (0.65, -0.45)
+    red_box_size_m: _Vec3 = (0.16, 0.20, 0.16)
+    red_box_mass_kg: float = 2.5
+    red_box_friction: float = 0.9
+
+    def __post_init__(self) -> None:
+        for name in (
+            "base_size_m",
+            "table_size_m",
+            "yellow_box_size_m",
+            "red_box_size_m",
+        ):
+            _check_positive(name, getattr(self, name))
+        for name in (
+            "base_mass_kg",
+            "base_top_z_m",
+            "wheel_radius_m",
+            "wheel_width_m",
+            "wheel_mass_kg",
+            "wheel_armature_kg_m2",
+            "half_track_m",
+            "caster_radius_m",
+            "caster_x_m",
+            "table_top_z_m",
+            "yellow_box_mass_kg",
+            "red_box_mass_kg",
+        ):
+            _check_positive(name, (getattr(self, name),))
+        for name in ("base_xy_m", "table_xy_m", "yellow_box_xy_m", "red_box_xy_m"):
+            _check_finite(name, getattr(self, name))
+        _check_finite("arm_yaw_rad", (self.arm_yaw_rad,))
+        for name in ("wheel_friction", "red_box_friction"):
+            mu = getattr(self, name)
+            if not (math.isfinite(mu) and 0.0 <= mu <= 5.0):
+                raise ParameterError(name, f"got {mu!r}", "0 <= μ <= 5")
+        if self.base_top_z_m - self.base_size_m[2] < self.wheel_radius_m - 1e-9:
+            raise ParameterError(
+                "base_top_z_m",
+                f"base bottom {self.base_top_z_m - self.base_size_m[2]:.3f} m is below the axle",
+                "base_top_z_m - base_size_m[2] >= wheel_radius_m",
+            )
+        if self.caster_radius_m >= self.wheel_radius_m:
+            raise ParameterError(
+                "caster_radius_m", f"got {self.caster_radius_m!r}", "< wheel_radius_m"
+            )
+
+    @property
+    def yellow_box_center_m(self) -> _Vec3:
+        """Yellow box centre, standing on the table top [m]."""
+        return (*self.yellow_box_xy_m, self.table_top_z_m + self.yellow_box_size_m[2] / 2)
+
+    @property
+    def red_box_center_m(self) -> _Vec3:
+        """Initial red box centre, resting on the yellow box [m]."""
+        top = self.table_top_z_m + self.yellow_box_size_m[2]
+        return (*self.red_box_xy_m, top + self.red_box_size_m[2] / 2)
+
+    @property
+    def base_origin_m(self) -> _Vec3:
+        """Initial base body origin (axle height, between the wheels) [m]."""
+        return (*self.base_xy_m, self.wheel_radius_m)
+
+
+def wmm_scene_xml(params: WMMSceneParams | None = None, *, no_obstacle: bool | None = None) -> str:
+    """Complete MJCF of the mobile manipulator scene.
+
+    Args:
+        params: scene geometry; defaults to :class:`WMMSceneParams()`.
+        no_obstacle: if given, overrides ``params.no_obstacle``.
+
+    Returns:
+        MJCF text: floor ``floor``; base body ``wmm_base`` (free joint ``wmm_base_free``)
+        carrying wheels (hinges ``wheel_right``/``wheel_left``), casters and the FR3; unless
+        ``no_obstacle``: table, yellow box geom ``support`` (welded) and red box body
+        ``obstacle`` (free).
+    """
+    p = params if params is not None else WMMSceneParams()
+    skip = p.no_obstacle if no_obstacle is None else no_obstacle
+    arm_z = p.base_top_z_m - p.wheel_radius_m  # link0 height in the base body frame
+    arm = arm_fragment((0.0, 0.0, arm_z), p.arm_yaw_rad)
+    bx, by, bz = p.base_size_m
+    robot_geom = f'contype="{ROBOT_CONTYPE}" conaffinity="{ROBOT_CONAFFINITY}"'
+    base_com_z = arm_z - bz / 2
+    caster_z = p.caster_radius_m - p.wheel_radius_m
+    w2 = p.wheel_width_m / 2
+    parts = [_header("wmm_scene", arm.defaults), _floor_xml()]
+    parts.append(
+        f'<body name="{BASE_BODY}" pos="{_f(p.base_origin_m)}">'
+        f'<freejoint name="{BASE_JOINT}"/>'
+        f'<inertial pos="0 0 {base_com_z:.10g}" mass="{p.base_mass_kg:.10g}" '
+        f'diaginertia="{_f(_box_inertia(p.base_mass_kg, p.base_size_m))}"/>'
+        f'<geom name="wmm_base_box" type="box" pos="0 0 {base_com_z:.10g}" '
+        f'size="{bx / 2:.10g} {by / 2:.10g} {bz / 2:.10g}" {robot_geom} rgba="0.3 0.3 0.35 1"/>'
+    )
+    for sign, tag in ((1.0, "front"), (-1.0, "rear")):
+        parts.append(
+            f'<geom name="wmm_caster_{tag}" type="sphere" size="{p.caster_radius_m:.10g}" '
+            f'pos="{sign * p.caster_x_m:.10g} 0 {caster_z:.10g}" condim="1" friction="0 0 0" '
+            'priority="2" '
+            f'{robot_geom} rgba="0.1 0.1 0.1 1"/>'
+        )
+    for joint, y in ((WHEEL_JOINTS[0], -p.half_track_m), (WHEEL_JOINTS[1], p.half_track_m)):
+        parts.append(
+            f'<body name="{joint}_link" pos="0 {y:.10g} 0">'
+            f'<joint name="{joint}" type="hinge" axis="0 1 0" damping="0.01" '
+            f'armature="{p.wheel_armature_kg_m2:.10g}"/>'
+            f'<geom name="{joint}_geom" type="cylinder" fromto="0 {-w2:.10g} 0 0 {w2:.10g} 0" '
+            f'size="{p.wheel_radius_m:.10g}" mass="{p.wheel_mass_kg:.10g}" condim="3" '
+            f'friction="{p.wheel_friction:.10g} 0.005 0.0001" {robot_geom} '
+            'rgba="0.1 0.1 0.1 1"/></body>'
+        )
+    parts.append(arm.body)
+    parts.append("</body>")
+    if not skip:
+        parts.append(_table_xml(p))
+    wheel_act = "".join(
+        f'<motor name="{a}" joint="{j}" gear="1" ctrllimited="false"/>'
+        for j, a in zip(WHEEL_JOINTS, WHEEL_ACTUATORS, strict=True)
+    )
+    parts.append(f"</worldbody><actuator>{wheel_act}{arm.actuators}</actuator></mujoco>")
+    return "".join(parts)
+
+
+def _table_xml(p: WMMSceneParams) -> str:
+    tx, ty = p.table_xy_m
+    sx, sy, th = p.table_size_m
+    top = p.table_top_z_m
+    leg = 0.03
+    parts = [
+        f'<geom name="table_top" class="env" type="box" pos="{tx:.10g} {ty:.10g} '
+        f'{top - th / 2:.10g}" size="{sx / 2:.10g} {sy / 2:.10g} {th / 2:.10g}" '
+        'rgba="0.55 0.4 0.25 1"/>'
+    ]
+    leg_h = (top - th) / 2
+    for i, (lx, ly) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
+        parts.append(
+            f'<geom name="table_leg{i}" class="env" type="box" '
+            f'pos="{tx + lx * (sx / 2 - leg):.10g} {ty + ly * (sy / 2 - leg):.10g} {leg_h:.10g}" '
+            f'size="{leg:.10g} {leg:.10g} {leg_h:.10g}" rgba="0.55 0.4 0.25 1"/>'
+        )
+    yx, yy, yz = p.yellow_box_center_m
+    rx, ry, rz = p.red_box_center_m
+    parts.append(
+        f'<body name="yellow_box" pos="{yx:.10g} {yy:.10g} {yz:.10g}">'
+        f'<inertial pos="0 0 0" mass="{p.yellow_box_mass_kg:.10g}" '
+        f'diaginertia="{_f(_box_inertia(p.yellow_box_mass_kg, p.yellow_box_size_m))}"/>'
+        f'<geom name="{SUPPORT_GEOM}" class="env" type="box" '
+        f'size="{_f(tuple(s / 2 for s in p.yellow_box_size_m))}" rgba="0.95 0.8 0.1 1"/></body>'
+    )
+    parts.append(
+        f'<body name="{OBSTACLE_BODY}" pos="{rx:.10g} {ry:.10g} {rz:.10g}">'
+        f'<freejoint name="{OBSTACLE_BODY}_free"/>'
+        f'<inertial pos="0 0 0" mass="{p.red_box_mass_kg:.10g}" '
+        f'diaginertia="{_f(_box_inertia(p.red_box_mass_kg, p.red_box_size_m))}"/>'
+        f'<geom name="{OBSTACLE_BODY}_geom" class="env" type="box" '
+        f'size="{_f(tuple(s / 2 for s in p.red_box_size_m))}" '
+        f'friction="{p.red_box_friction:.10g} 0.005 0.0001" priority="1" '
+        'rgba="0.85 0.1 0.1 1"/></body>'
+    )
+    return "".join(parts)

@@ -1,0 +1,135 @@
+"""Scene builders: validation, obstacle placement, wheel/caster conventions."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from rabic_contract.errors import ParameterError
+from robot_emulator.scenes import (
+    FR3SceneParams,
+    WMMSceneParams,
+    fr3_scene_xml,
+    wmm_scene_xml,
+)
+
+FR3_POSE_C = [0.38, 1.01, -2.3, -0.51, 2.45, 1.17]
+
+
+def _robot_obstacle_contact(m: mujoco.MjModel, d: mujoco.MjData) -> str | None:
+    box = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "obstacle_geom")
+    for i in range(d.ncon):
+        g1, g2 = int(d.contact.geom1[i]), int(d.contact.geom2[i])
+        if box in (g1, g2):
+            other = str(m.geom(g2 if g1 == box else g1).name)
+            if other.startswith(("fr3_", "wmm_", "wheel_")):
+                return other
+    return None
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"box_size_m": (0.2, -0.1, 0.2)},
+        {"box_mass_kg": 0.0},
+        {"box_friction": float("nan")},
+        {"pedestal_height_m": -0.1},
+        {"box_xy_m": (0.0, 0.05)},
+    ],
+)
+def test_fr3_params_validated(kwargs: dict[str, object]) -> None:
+    with pytest.raises(ParameterError):
+        FR3SceneParams(**kwargs)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"red_box_mass_kg": -1.0},
+        {"base_top_z_m": 0.15},
+        {"caster_radius_m": 0.2},
+        {"red_box_friction": 9.0},
+        {"table_xy_m": (float("inf"), 0.0)},
+    ],
+)
+def test_wmm_params_validated(kwargs: dict[str, object]) -> None:
+    with pytest.raises(ParameterError):
+        WMMSceneParams(**kwargs)  # type: ignore[arg-type]
+
+
+def test_no_obstacle_removes_objects() -> None:
+    m = mujoco.MjModel.from_xml_string(fr3_scene_xml(no_obstacle=True))
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "obstacle") == -1
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "support") == -1
+    m = mujoco.MjModel.from_xml_string(wmm_scene_xml(WMMSceneParams(no_obstacle=True)))
+    for name in ("obstacle", "yellow_box"):
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name) == -1
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table_top") == -1
+
+
+def test_fr3_obstacle_is_hit_while_joint1_sweeps_negative() -> None:
+    p = FR3SceneParams()
+    m = mujoco.MjModel.from_xml_string(fr3_scene_xml(p))
+    d = mujoco.MjData(m)
+    box = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "obstacle")
+    assert m.body_mass[box] == pytest.approx(1.766)
+    hit_at = None
+    for th1 in np.arange(0.40, -0.70, -0.005):  # positive sweep first, then negative
+        d.qpos[:7] = [th1, *FR3_POSE_C]
+        mujoco.mj_forward(m, d)
+        if _robot_obstacle_contact(m, d) is not None:
+            hit_at = th1
+            break
+    assert hit_at is not None
+    assert -0.45 <= hit_at <= -0.35
+
+
+def test_wmm_wheels_and_casters() -> None:
+    m = mujoco.MjModel.from_xml_string(wmm_scene_xml())
+    for name in ("wheel_right", "wheel_left"):
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        np.testing.assert_allclose(m.jnt_axis[j], [0, 1, 0])
+    for name in ("wmm_caster_front", "wmm_caster_rear"):
+        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+        assert m.geom_condim[g] == 1
+        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        assert m.geom_priority[g] > m.geom_priority[floor]  # its condim 1 wins
+    red = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "obstacle_geom")
+    assert m.geom_friction[red][0] == pytest.approx(0.9)
+    assert m.geom_priority[red] > 0
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    link0 = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "fr3_link0")
+    np.testing.assert_allclose(d.xpos[link0], [0, 0, 0.40], atol=1e-12)
+    np.testing.assert_allclose(d.xmat[link0].reshape(3, 3)[:, 0], [-1, 0, 0], atol=1e-12)
+    red_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "obstacle")
+    np.testing.assert_allclose(d.xpos[red_body][2], 0.73, atol=1e-9)
+
+
+def test_wmm_trajectory_hits_red_box_with_link7_near_1p15s() -> None:
+    p = WMMSceneParams()
+    m = mujoco.MjModel.from_xml_string(wmm_scene_xml(p))
+    d = mujoco.MjData(m)
+    arm = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "fr3_joint1")]
+    for t in np.arange(0.8, 1.6, 0.002):
+        wheel = 8 * math.sin(0.2 * math.pi * t / 2.5)
+        d.qpos[:3] = (p.wheel_radius_m * wheel, 0.0, p.wheel_radius_m)
+        d.qpos[arm : arm + 7] = [
+            1.2 * math.sin(0.3 * math.pi * t / 2.5),
+            0,
+            1.7,
+            -2.35,
+            0,
+            2.35,
+            0.23,
+        ]
+        mujoco.mj_forward(m, d)
+        other = _robot_obstacle_contact(m, d)
+        if other is not None:
+            assert other.startswith("fr3_link7")
+            assert 1.05 <= t <= 1.25
+            return
+    pytest.fail("no contact with the red box")
