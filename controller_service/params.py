@@ -147,7 +147,7 @@ class RabicParams:
     sigma_phi: Vector
     sigma_psi: Vector
     D_hat: Vector
-    l: float = 0.999
+    l: float = 0.999  # noqa: E741 - the paper's name
     l1: int = 1
     l2: int = 1
     eps: float = 1e-6

@@ -84,12 +84,8 @@ class RabicController:
         self._phi = self._est[:m]
         self.phi_hat = self._phi.T
         self.psi_hat = self._est[m]
-        self._est_decay = np.vstack(
-            [np.tile(self._decay_phi, (m, 1)), self._decay_psi[None, :]]
-        )
-        self._est_rate = np.vstack(
-            [np.tile(self._rho_phi_dt, (m, 1)), self._rho_psi_dt[None, :]]
-        )
+        self._est_decay = np.vstack([np.tile(self._decay_phi, (m, 1)), self._decay_psi[None, :]])
+        self._est_rate = np.vstack([np.tile(self._rho_phi_dt, (m, 1)), self._rho_psi_dt[None, :]])
         self._est_in = np.zeros((m + 1, n))  # [z γ ; |z|]
         self._est_in_phi = self._est_in[:m]
         # outputs / scratch
@@ -212,9 +208,7 @@ class RabicController:
         ref.advance(self.dt_s)
         return tau
 
-    def lyapunov(
-        self, phi_true: FloatArray | None = None, psi_true: FloatArray | None = None
-    ) -> FloatArray:
+    def lyapunov(self, phi_true: FloatArray | None = None, psi_true: FloatArray | None = None) -> FloatArray:
         """V_i of Eq. 11 per joint at the last tick, for true φ (dof, n_terms) and ψ (dof,)."""
         n, m = self.phi_hat.shape
         phi = np.zeros((n, m)) if phi_true is None else phi_true

@@ -23,19 +23,34 @@ def _array_schema(title: str, fields: dict[str, str]) -> bytes:
 
 
 STATE_FIELDS = {
-    "tick": "integer", "time_s": "number", "q": "array", "dq": "array",
-    "tau_cmd": "array", "tau_measured": "array", "tau_ext": "array",
-    "contact_force_N": "number", "torque_limited": "boolean",
-}  # fmt: skip
+    "tick": "integer",
+    "time_s": "number",
+    "q": "array",
+    "dq": "array",
+    "tau_cmd": "array",
+    "tau_measured": "array",
+    "tau_ext": "array",
+    "contact_force_N": "number",
+    "torque_limited": "boolean",
+}
 COMMAND_FIELDS = {"state_seq": "integer", "tau": "array"}
 CONTROLLER_FIELDS = {
-    "theta_d": "array", "theta_r": "array", "e_ref": "array", "xi1": "array", "xi2": "array",
-    "z": "array", "phi_hat": "array", "psi_hat": "array",
-}  # fmt: skip
+    "theta_d": "array",
+    "theta_r": "array",
+    "e_ref": "array",
+    "xi1": "array",
+    "xi2": "array",
+    "z": "array",
+    "phi_hat": "array",
+    "psi_hat": "array",
+}
 SCENE_FIELDS = {
-    "box_pos_m": "array", "box_tilt_deg": "number", "box_displacement_m": "number",
-    "box_on_support": "boolean", "contact_force_N": "number",
-}  # fmt: skip
+    "box_pos_m": "array",
+    "box_tilt_deg": "number",
+    "box_displacement_m": "number",
+    "box_on_support": "boolean",
+    "contact_force_N": "number",
+}
 
 
 class JsonMcapWriter:
@@ -43,7 +58,7 @@ class JsonMcapWriter:
 
     def __init__(self, path: str | Path | IO[bytes], *, chunk_size: int = 1 << 20) -> None:
         self._own = not hasattr(path, "write")
-        self._fh: IO[bytes] = open(path, "wb") if self._own else path  # type: ignore[arg-type,assignment]
+        self._fh: IO[bytes] = open(path, "wb") if self._own else path  # type: ignore[arg-type,assignment]  # noqa: SIM115
         self._writer = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="rabic-hil")
         self._channels: dict[str, int] = {}
@@ -102,25 +117,61 @@ def write_run_mcap(log: RunLog, path: Path) -> int:
             "/controller", "rabic.Controller", _array_schema("rabic.Controller", CONTROLLER_FIELDS)
         )
         c_scene = w.channel("/scene", "rabic.Scene", _array_schema("rabic.Scene", SCENE_FIELDS))
-        q, dq, tq, tm, te = log.q.tolist(), log.dq.tolist(), log.tau_applied.tolist(), log.tau_measured.tolist(), log.tau_ext.tolist()
+        q, dq, tq, tm, te = (
+            log.q.tolist(),
+            log.dq.tolist(),
+            log.tau_applied.tolist(),
+            log.tau_measured.tolist(),
+            log.tau_ext.tolist(),
+        )
         tc, td, tr = log.tau_cmd.tolist(), log.theta_d.tolist(), log.theta_r.tolist()
         er = (log.theta_r - log.q).tolist()
         x1, x2, z, ps = log.xi1.tolist(), log.xi2.tolist(), log.z.tolist(), log.psi_hat.tolist()
         ph = log.phi_hat.reshape(log.steps, -1).tolist()
         cf, lim, ts = log.contact_force.tolist(), log.torque_limited.tolist(), log.t_s.tolist()
         for k in range(log.steps):
-            t_ns = int(round(ts[k] * 1e9))
-            w.write(c_state, {"tick": k, "time_s": ts[k], "q": q[k], "dq": dq[k], "tau_cmd": tq[k],
-                              "tau_measured": tm[k], "tau_ext": te[k], "contact_force_N": cf[k],
-                              "torque_limited": lim[k]}, t_ns, t_ns, k)  # fmt: skip
+            t_ns = round(ts[k] * 1e9)
+            w.write(
+                c_state,
+                {
+                    "tick": k,
+                    "time_s": ts[k],
+                    "q": q[k],
+                    "dq": dq[k],
+                    "tau_cmd": tq[k],
+                    "tau_measured": tm[k],
+                    "tau_ext": te[k],
+                    "contact_force_N": cf[k],
+                    "torque_limited": lim[k],
+                },
+                t_ns,
+                t_ns,
+                k,
+            )
             w.write(c_cmd, {"state_seq": k, "tau": tc[k]}, t_ns, t_ns, k)
-            w.write(c_ctl, {"theta_d": td[k], "theta_r": tr[k], "e_ref": er[k], "xi1": x1[k],
-                            "xi2": x2[k], "z": z[k], "phi_hat": ph[k], "psi_hat": ps[k]},
-                    t_ns, t_ns, k)  # fmt: skip
+            w.write(
+                c_ctl,
+                {
+                    "theta_d": td[k],
+                    "theta_r": tr[k],
+                    "e_ref": er[k],
+                    "xi1": x1[k],
+                    "xi2": x2[k],
+                    "z": z[k],
+                    "phi_hat": ph[k],
+                    "psi_hat": ps[k],
+                },
+                t_ns,
+                t_ns,
+                k,
+            )
         for i, obs in enumerate(log.scene):
             k = i * SCENE_DECIMATION
-            t_ns = int(round(k * (ts[1] - ts[0] if log.steps > 1 else 1e-3) * 1e9))
-            msg = {key: (list(v) if isinstance(v, tuple | list) else v) for key, v in obs.items()
-                   if key in SCENE_FIELDS}  # fmt: skip
+            t_ns = round(k * (ts[1] - ts[0] if log.steps > 1 else 1e-3) * 1e9)
+            msg = {
+                key: (list(v) if isinstance(v, tuple | list) else v)
+                for key, v in obs.items()
+                if key in SCENE_FIELDS
+            }
             w.write(c_scene, msg, t_ns, t_ns, i)
         return w.count

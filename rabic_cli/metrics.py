@@ -46,7 +46,7 @@ def compute_metrics(log: RunLog, dt_s: float) -> dict[str, Any]:
         out["peak_contact_force_N"] = 0.0
         out["peak_time_s"] = None
         out["post_impact_mean_force_N"] = 0.0
-    final = slice(max(0, log.steps - int(round(FINAL_WINDOW_S / dt_s))), log.steps)
+    final = slice(max(0, log.steps - round(FINAL_WINDOW_S / dt_s)), log.steps)
     out["final_contact_force_N"] = _r(f[final].mean())
     abs_ext = np.abs(log.tau_ext)
     out["peak_abs_tau_ext_Nm"] = _rl(abs_ext.max(axis=0))
@@ -84,7 +84,16 @@ def compute_metrics(log: RunLog, dt_s: float) -> dict[str, Any]:
         out["box_max_displacement_m"] = None
     finite = all(
         np.all(np.isfinite(getattr(log, name)))
-        for name in ("q", "dq", "tau_cmd", "tau_applied", "tau_ext", "theta_r", "phi_hat", "psi_hat")
+        for name in (
+            "q",
+            "dq",
+            "tau_cmd",
+            "tau_applied",
+            "tau_ext",
+            "theta_r",
+            "phi_hat",
+            "psi_hat",
+        )
     )
     out["all_finite"] = bool(finite)
     return out

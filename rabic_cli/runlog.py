@@ -45,9 +45,19 @@ class RunLog:
         s, d = self.steps, self.dof
         self.t_s = np.zeros(s)
         for name in (
-            "q", "dq", "tau_cmd", "tau_applied", "tau_measured", "tau_ext",
-            "theta_d", "theta_r", "xi1", "xi2", "z", "psi_hat",
-        ):  # fmt: skip
+            "q",
+            "dq",
+            "tau_cmd",
+            "tau_applied",
+            "tau_measured",
+            "tau_ext",
+            "theta_d",
+            "theta_r",
+            "xi1",
+            "xi2",
+            "z",
+            "psi_hat",
+        ):
             setattr(self, name, np.zeros((s, d)))
         self.phi_hat = np.zeros((s, d, self.n_terms))
         self.contact_force = np.zeros(s)

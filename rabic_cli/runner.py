@@ -19,6 +19,7 @@ from rabic_cli.plots import write_plots
 from rabic_cli.runlog import SCENE_DECIMATION, RunLog
 from rabic_cli.scenarios import Scenario
 from rabic_contract.robot import RobotBackend
+from robot_emulator.mujoco_robot import MujocoRobot
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,25 +51,24 @@ def initial_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     return ev.q.copy(), ev.dq.copy()
 
 
-def run_loop(
-    backend: RobotBackend, ctrl: Controller, steps: int, log: RunLog
-) -> float:
+def run_loop(backend: MujocoRobot | RobotBackend, ctrl: Controller, steps: int, log: RunLog) -> float:
     """The closed loop: state k → command k → step. Returns the loop's wall time [s]."""
-    dt = backend.meta.period_s
     state = backend.state()
-    ctrl.reset(0.0, state.q_rad, state.dq_rad_per_s, state.tau_cmd_Nm, align_reference=False)
+    ctrl.reset(state.time_s, state.q_rad, state.dq_rad_per_s, state.tau_cmd_Nm, align_reference=False)
     t0 = time.perf_counter()
     for k in range(steps):
         log.record_state(k, state)
         if k % SCENE_DECIMATION == 0:
             log.scene.append(backend.scene_observation())
-        tau = ctrl.compute(k * dt, state.q_rad, state.dq_rad_per_s, state.tau_ext_Nm)
+        tau = ctrl.compute(state.time_s, state.q_rad, state.dq_rad_per_s, state.tau_ext_Nm)
         log.record_controller(k, ctrl)
         state = backend.step(tau)
     return time.perf_counter() - t0
 
 
-def run_inprocess(scenario: Scenario, out_dir: Path | None, opts: RunOptions = RunOptions()) -> dict[str, Any]:
+def run_inprocess(
+    scenario: Scenario, out_dir: Path | None, opts: RunOptions = RunOptions()
+) -> dict[str, Any]:
     """Run one scenario in-process; write ``out_dir/NAME/`` if given; return metrics."""
     params = scenario_params(scenario, opts)
     backend = make_backend(scenario.model, scenario.name, scenario.box_mass_kg, opts.no_obstacle)
@@ -77,14 +77,14 @@ def run_inprocess(scenario: Scenario, out_dir: Path | None, opts: RunOptions = R
         if params.dof != meta.dof:
             raise ValueError(f"parameters have {params.dof} joints, the robot {meta.dof}")
         q0, dq0 = initial_state(scenario)
-        backend.reset(q0, dq0)  # type: ignore[call-arg]
+        backend.reset(q0, dq0)
         ctrl = make_controller(params, scenario.trajectory(), meta.period_s)
         duration = opts.duration_s if opts.duration_s is not None else scenario.duration_s
-        steps = int(round(duration / meta.period_s))
+        steps = round(duration / meta.period_s)
         n_terms = params.n_terms if isinstance(params, RabicParams) else 1
         log = RunLog(steps=steps, dof=meta.dof, n_terms=n_terms)
         wall = run_loop(backend, ctrl, steps, log)
-        extra = getattr(backend, "describe", lambda: {})()
+        extra: dict[str, Any] = getattr(backend, "describe", dict)()
     finally:
         backend.close()
     metrics: dict[str, Any] = {

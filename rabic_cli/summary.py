@@ -28,7 +28,8 @@ def write_summary(results: list[dict[str, Any]], path: Path) -> Path:
                 continue
             lines.append(
                 f"| {m['box_mass_kg']} | {name} {m['controller']} | {_f(m['impact_time_s'], '{:.3f}')} | "
-                f"{_f(m['peak_contact_force_N'], '{:.1f}')} | {_f(m['post_impact_mean_force_N'], '{:.1f}')} | "
+                f"{_f(m['peak_contact_force_N'], '{:.1f}')} | "
+                f"{_f(m['post_impact_mean_force_N'], '{:.1f}')} | "
                 f"{_f(m['final_contact_force_N'], '{:.1f}')} | {_f(m['box_max_tilt_deg'], '{:.1f}')} | "
                 f"{m['box_toppled']} | {_f(m['box_displacement_m'], '{:.3f}')} | "
                 f"{_f(m['rms_torque_rate_Nm_per_step'], '{:.4f}')} | {m['wall_s']:.2f} |"

@@ -67,9 +67,7 @@ def main() -> None:
     kp = np.array([60, 60, 480, 600, 480, 480, 420, 480, 28.8], dtype=float)
     kd = np.array([24, 24, 192, 96, 192, 192, 192, 156, 14.4], dtype=float)
     us = time_steps(wmm, _wmm_target, kp, kd, 3000)
-    print(
-        f"{'WMM through contact':24s} mean {us.mean():6.1f} µs  p99 {np.percentile(us, 99):6.1f} µs"
-    )
+    print(f"{'WMM through contact':24s} mean {us.mean():6.1f} µs  p99 {np.percentile(us, 99):6.1f} µs")
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ class FR3Emulator(MujocoRobot):
         tau_ext_cutoff_Hz: float = 30.0,
         q_nominal_rad: tuple[float, ...] = FR3_SCENARIO_C_Q0_rad,
         brake_gain: float = 0.2,
+        friction_compensation: float = 0.0,
     ) -> None:
         """Build the scene and the emulator.
 
@@ -43,6 +44,11 @@ class FR3Emulator(MujocoRobot):
             tau_ext_cutoff_Hz: low-pass cutoff of ``tau_ext`` [Hz].
             q_nominal_rad: default pose for :meth:`reset` [rad], 7 values.
             brake_gain: see :class:`RobotSpec`.
+            friction_compensation: fraction in [0, 1] of the joint Coulomb friction
+                (``frictionloss``, FR3_DATA.md) that the robot compensates itself, as the
+                real FR3 adds ``τf`` to the command (FR3_DATA.md: ``τc = τd + τf + τg``). It
+                is emulated exactly, without chatter, by scaling the model's
+                ``frictionloss`` by ``1 − friction_compensation``.
         """
         params = scene if scene is not None else FR3SceneParams()
         skip = params.no_obstacle if no_obstacle is None else no_obstacle
@@ -70,5 +76,13 @@ class FR3Emulator(MujocoRobot):
             tau_ext_cutoff_Hz=tau_ext_cutoff_Hz,
             brake_gain=brake_gain,
         )
+        if not (math.isfinite(friction_compensation) and 0.0 <= friction_compensation <= 1.0):
+            raise ParameterError("friction_compensation", f"got {friction_compensation!r}", "0 <= c <= 1")
         self.scene_params = params
+        self.friction_compensation = float(friction_compensation)
         super().__init__(fr3_scene_xml(params, no_obstacle=skip), spec)
+
+    def _bind(self) -> None:
+        """Apply the friction compensation to the compiled model (before the first reset)."""
+        if self.friction_compensation:
+            self._m.dof_frictionloss[self._vadr] *= 1.0 - self.friction_compensation

@@ -169,9 +169,7 @@ def _inertial(i: int) -> str:
     )
 
 
-def arm_fragment(
-    pos_m: tuple[float, float, float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0
-) -> MjcfFragment:
+def arm_fragment(pos_m: tuple[float, float, float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0) -> MjcfFragment:
     """The FR3 arm (link0 ... link7, flange site ``ee``) as an attachable MJCF fragment.
 
     Args:

@@ -92,9 +92,7 @@ class RobotSpec:
             if len(getattr(self, name)) != n:
                 raise ParameterError(name, f"length {len(getattr(self, name))}", f"length {n}")
         if not (math.isfinite(self.tau_ext_cutoff_Hz) and 0 < self.tau_ext_cutoff_Hz <= 500):
-            raise ParameterError(
-                "tau_ext_cutoff_Hz", f"got {self.tau_ext_cutoff_Hz!r}", "0 < f <= 500 [Hz]"
-            )
+            raise ParameterError("tau_ext_cutoff_Hz", f"got {self.tau_ext_cutoff_Hz!r}", "0 < f <= 500 [Hz]")
         if not (math.isfinite(self.brake_gain) and 0 < self.brake_gain < 2 / n):
             raise ParameterError("brake_gain", f"got {self.brake_gain!r}", f"0 < κ < 2/{n}")
         if not self.robot_id:
@@ -116,9 +114,7 @@ def _joint_view(buffer: FloatArray, idx: NDArray[np.intp]) -> FloatArray | None:
     return None
 
 
-def _gather(
-    view: FloatArray | None, buffer: FloatArray, idx: NDArray[np.intp], out: FloatArray
-) -> None:
+def _gather(view: FloatArray | None, buffer: FloatArray, idx: NDArray[np.intp], out: FloatArray) -> None:
     if view is not None:
         np.copyto(out, view)
     else:
@@ -183,9 +179,7 @@ class MujocoRobot:
         tracked = np.asarray(m.geom_bodyid) == obstacle if obstacle >= 0 else None
         self._contacts = ContactForces(m, robot_geoms, floor, tracked)
 
-        self._limiter = TorqueLimiter(
-            np.array(spec.tau_max_Nm), np.array(spec.tau_rate_max_Nm_per_s), dt
-        )
+        self._limiter = TorqueLimiter(np.array(spec.tau_max_Nm), np.array(spec.tau_rate_max_Nm_per_s), dt)
         self._alpha = 1.0 - math.exp(-2.0 * math.pi * spec.tau_ext_cutoff_Hz * dt)
         self._decay = 1.0 - self._alpha
 

@@ -114,6 +114,14 @@ class FR3SceneParams:
         box_yaw_rad: box yaw about world z [rad].
         pedestal_height_m: top of the fixed pedestal [m]; 0 puts the box on the floor.
         pedestal_size_xy_m: pedestal footprint [m], centred under the box.
+        box_solref: MuJoCo ``solref`` (time constant [s], damping ratio) of the box's
+            contacts (it has geom priority, so it sets the robot–box contact). MuJoCo's
+            default 0.02 s makes the wrist–box contact rigid: the first touch gives an
+            impact spike (≈ 6.6 Nm on joint 1 under both controllers) that masks the
+            quasi-static push the paper reports (its RABIC peak comes 2.5 s after the
+            touch). 0.15 s is a padded contact (≈ 6–8 mm compression at the ≈ 7 N push,
+            like the real obstacle and the robot's covers); with it the joint-1 peak is
+            the push itself. D beats C for time constants ≈ 0.13–0.22 s.
     """
 
     no_obstacle: bool = False
@@ -124,6 +132,7 @@ class FR3SceneParams:
     box_yaw_rad: float = 0.025
     pedestal_height_m: float = 0.20
     pedestal_size_xy_m: _Vec2 = (0.50, 0.50)
+    box_solref: _Vec2 = (0.15, 1.0)
 
     def __post_init__(self) -> None:
         _check_positive("box_size_m", self.box_size_m)
@@ -131,16 +140,13 @@ class FR3SceneParams:
         _check_positive("pedestal_size_xy_m", self.pedestal_size_xy_m)
         _check_finite("box_xy_m", self.box_xy_m)
         _check_finite("box_yaw_rad", (self.box_yaw_rad,))
+        _check_positive("box_solref", self.box_solref)
         if not (math.isfinite(self.box_friction) and 0.0 <= self.box_friction <= 5.0):
             raise ParameterError("box_friction", f"got {self.box_friction!r}", "0 <= μ <= 5")
         if not (math.isfinite(self.pedestal_height_m) and 0.0 <= self.pedestal_height_m < 1.5):
-            raise ParameterError(
-                "pedestal_height_m", f"got {self.pedestal_height_m!r}", "0 <= h < 1.5 [m]"
-            )
+            raise ParameterError("pedestal_height_m", f"got {self.pedestal_height_m!r}", "0 <= h < 1.5 [m]")
         if math.hypot(*self.box_xy_m) < 0.15:
-            raise ParameterError(
-                "box_xy_m", f"got {self.box_xy_m!r}", "at least 0.15 m from the arm"
-            )
+            raise ParameterError("box_xy_m", f"got {self.box_xy_m!r}", "at least 0.15 m from the arm")
 
     @property
     def box_center_m(self) -> _Vec3:
@@ -181,7 +187,7 @@ def fr3_scene_xml(params: FR3SceneParams | None = None, *, no_obstacle: bool | N
             f'diaginertia="{_f(_box_inertia(p.box_mass_kg, p.box_size_m))}"/>'
             f'<geom name="{OBSTACLE_BODY}_geom" class="env" type="box" size="{half}" '
             f'friction="{p.box_friction:.10g} 0.005 0.0001" priority="1" '
-            'rgba="0.85 0.2 0.2 1"/></body>'
+            f'solref="{_f(p.box_solref)}" rgba="0.85 0.2 0.2 1"/></body>'
         )
     parts.append(f"</worldbody><actuator>{arm.actuators}</actuator></mujoco>")
     return "".join(parts)
@@ -202,16 +208,22 @@ class WMMSceneParams:
     angles roll the base forward along +x. The right wheel is at y = −half_track.
 
     With the paper's trajectory the arm (link0 yawed by π on the base top) holds the flange
-    ~0.5 m to the base's −y side at z ≈ 0.73 m, pointing down; link 7 spans z ≈ 0.73–0.84 m
-    and sweeps +x (base drive plus joint 1). The red box top is at 0.81 m, so link 7 strikes
-    the upper 8 cm of the box's −x face. With the default red-box position the first
-    contact on the desired trajectory is at t ≈ 1.15 s (a kinematic check; a PD run with
-    the paper's Scenario-A gains touches at 1.154 s).
+    ~0.5 m to the base's −y side at z ≈ 0.73 m, pointing down; link 7 spans z ≈ 0.73–0.90 m
+    (capsule with its caps) and sweeps +x (base drive plus joint 1); link 6's horizontal
+    capsules hang down to z ≈ 0.783. The red box top is at 0.45 + 0.168 + 0.16 = 0.778 m,
+    just under link 6, so only link 7 strikes the box's −x face (near its top edge); with a
+    taller box link 6 rides onto the top and presses it down with 1000+ N. The box's y
+    centre (−0.40) is where the flange meets it, so link 7 hits the middle of the face, not
+    a corner. First contact on the desired trajectory: t ≈ 1.15 s (a kinematic check; a PD
+    run with the paper's Scenario-A gains touches at 1.153 s).
 
-    The table's near edge is at y = −0.40, 15 cm from the base side: pushing the box
-    yaws the base (the reaction acts ~0.45 m off its axis), and with the table edge any
-    closer the base corner runs into the table within ~1 s of the impact. The yellow box
-    (y −0.70…−0.40) sits on the table; the red box overhangs it by 5 cm toward the robot.
+    The red box is 0.30 m long along the push: with the push at its top edge (h ≈ 0.155 m
+    above its bottom) it would tip before sliding if ``μ h > length/2`` (a 0.16 m box tips
+    at ~0.5 μ m g). The yellow box is 0.60 m long, so a pushed box has ~0.2 m to go before
+    it falls off the far end. The table top (0.45 m) is above the base top (0.40 m): when
+    the push yaws the base (the reaction acts ~0.45 m off its axis) the base corner passes
+    under the table instead of ramming the table edge or the yellow box (which gave
+    1000+ N base–table forces).
 
     Attributes:
         no_obstacle: leave out the table and both boxes.
@@ -230,6 +242,13 @@ class WMMSceneParams:
             (kd Δt / I > 2, RABIC_NOTES.md): the wheel chatters between its torque limits.
         caster_radius_m: frictionless caster sphere radius [m].
         caster_x_m: caster x offsets (±) [m].
+        caster_y_m: caster y offsets (±) [m]: four casters at the base corners
+            ``(±caster_x_m, ±caster_y_m)``; 0 gives the two centre-line casters
+            ``(±caster_x_m, 0)``. Two casters and two wheels make a diamond support whose
+            tipping lines pass only ~0.18 m from the centre: the push on the arm (~0.75 m
+            high, 0.45 m to the side) lifts the loaded wheel and a caster, the unloaded wheel
+            spins and the base yaws away. Four corner casters (as on common two-wheel
+            differential-drive platforms) make the support the base rectangle.
         arm_yaw_rad: yaw of FR3 link0 on the base [rad].
         table_xy_m: table centre [m].
         table_size_m: table (x, y) footprint and top thickness [m].
@@ -241,11 +260,17 @@ class WMMSceneParams:
         red_box_size_m: red box full size [m].
         red_box_mass_kg: red box mass [kg] (paper: 2.5, 5 or 20).
         red_box_friction: red box friction, given geom priority so it wins.
+        red_box_solref: MuJoCo ``solref`` of the red box's contacts (MuJoCo default).
+        caster_solref: MuJoCo ``solref`` of the caster–floor contacts. The default 0.1 s
+            (vs MuJoCo's 0.02 s) makes the casters sprung: at rest the drive wheels carry
+            ~85 % of the weight instead of ~1/3 with six rigid contacts. With rigid casters
+            the push on the arm moves the load onto the rear casters, the drive wheels
+            lose traction and spin, and the base yaws by 40–50° within 2 s of the impact.
     """
 
     no_obstacle: bool = False
     base_size_m: _Vec3 = (0.6, 0.5, 0.3)
-    base_mass_kg: float = 40.0
+    base_mass_kg: float = 80.0
     base_top_z_m: float = 0.40
     base_xy_m: _Vec2 = (0.0, 0.0)
     wheel_radius_m: float = 0.10
@@ -256,17 +281,20 @@ class WMMSceneParams:
     wheel_armature_kg_m2: float = 0.1
     caster_radius_m: float = 0.03
     caster_x_m: float = 0.25
+    caster_y_m: float = 0.20
+    caster_solref: _Vec2 = (0.1, 1.0)
     arm_yaw_rad: float = math.pi
-    table_xy_m: _Vec2 = (0.55, -0.65)
-    table_size_m: _Vec3 = (0.70, 0.50, 0.04)
-    table_top_z_m: float = 0.40
-    yellow_box_xy_m: _Vec2 = (0.55, -0.55)
-    yellow_box_size_m: _Vec3 = (0.40, 0.30, 0.25)
+    table_xy_m: _Vec2 = (0.65, -0.70)
+    table_size_m: _Vec3 = (0.90, 0.50, 0.04)
+    table_top_z_m: float = 0.45
+    yellow_box_xy_m: _Vec2 = (0.65, -0.50)
+    yellow_box_size_m: _Vec3 = (0.60, 0.30, 0.168)
     yellow_box_mass_kg: float = 25.0
-    red_box_xy_m: _Vec2 = (0.65, -0.45)
-    red_box_size_m: _Vec3 = (0.16, 0.20, 0.16)
+    red_box_xy_m: _Vec2 = (0.72, -0.40)
+    red_box_size_m: _Vec3 = (0.30, 0.20, 0.16)
     red_box_mass_kg: float = 2.5
     red_box_friction: float = 0.9
+    red_box_solref: _Vec2 = (0.02, 1.0)
 
     def __post_init__(self) -> None:
         for name in (
@@ -291,6 +319,8 @@ class WMMSceneParams:
             "red_box_mass_kg",
         ):
             _check_positive(name, (getattr(self, name),))
+        for name in ("caster_solref", "red_box_solref"):
+            _check_positive(name, getattr(self, name))
         for name in ("base_xy_m", "table_xy_m", "yellow_box_xy_m", "red_box_xy_m"):
             _check_finite(name, getattr(self, name))
         _check_finite("arm_yaw_rad", (self.arm_yaw_rad,))
@@ -304,10 +334,12 @@ class WMMSceneParams:
                 f"base bottom {self.base_top_z_m - self.base_size_m[2]:.3f} m is below the axle",
                 "base_top_z_m - base_size_m[2] >= wheel_radius_m",
             )
-        if self.caster_radius_m >= self.wheel_radius_m:
+        if not (math.isfinite(self.caster_y_m) and 0.0 <= self.caster_y_m <= self.base_size_m[1] / 2):
             raise ParameterError(
-                "caster_radius_m", f"got {self.caster_radius_m!r}", "< wheel_radius_m"
+                "caster_y_m", f"got {self.caster_y_m!r}", "0 <= y <= half the base width [m]"
             )
+        if self.caster_radius_m >= self.wheel_radius_m:
+            raise ParameterError("caster_radius_m", f"got {self.caster_radius_m!r}", "< wheel_radius_m")
 
     @property
     def yellow_box_center_m(self) -> _Vec3:
@@ -357,11 +389,11 @@ def wmm_scene_xml(params: WMMSceneParams | None = None, *, no_obstacle: bool | N
         f'<geom name="wmm_base_box" type="box" pos="0 0 {base_com_z:.10g}" '
         f'size="{bx / 2:.10g} {by / 2:.10g} {bz / 2:.10g}" {robot_geom} rgba="0.3 0.3 0.35 1"/>'
     )
-    for sign, tag in ((1.0, "front"), (-1.0, "rear")):
+    for tag, cx, cy in _caster_layout(p):
         parts.append(
             f'<geom name="wmm_caster_{tag}" type="sphere" size="{p.caster_radius_m:.10g}" '
-            f'pos="{sign * p.caster_x_m:.10g} 0 {caster_z:.10g}" condim="1" friction="0 0 0" '
-            'priority="2" '
+            f'pos="{cx:.10g} {cy:.10g} {caster_z:.10g}" condim="1" friction="0 0 0" '
+            f'priority="2" solref="{_f(p.caster_solref)}" '
             f'{robot_geom} rgba="0.1 0.1 0.1 1"/>'
         )
     for joint, y in ((WHEEL_JOINTS[0], -p.half_track_m), (WHEEL_JOINTS[1], p.half_track_m)):
@@ -384,6 +416,19 @@ def wmm_scene_xml(params: WMMSceneParams | None = None, *, no_obstacle: bool | N
     )
     parts.append(f"</worldbody><actuator>{wheel_act}{arm.actuators}</actuator></mujoco>")
     return "".join(parts)
+
+
+def _caster_layout(p: WMMSceneParams) -> list[tuple[str, float, float]]:
+    """(name suffix, x, y) of the casters: two on the centre line, or four at the corners."""
+    x, y = p.caster_x_m, p.caster_y_m
+    if y == 0.0:
+        return [("front", x, 0.0), ("rear", -x, 0.0)]
+    return [
+        ("front_right", x, -y),
+        ("front_left", x, y),
+        ("rear_right", -x, -y),
+        ("rear_left", -x, y),
+    ]
 
 
 def _table_xml(p: WMMSceneParams) -> str:
@@ -420,6 +465,6 @@ def _table_xml(p: WMMSceneParams) -> str:
         f'<geom name="{OBSTACLE_BODY}_geom" class="env" type="box" '
         f'size="{_f(tuple(s / 2 for s in p.red_box_size_m))}" '
         f'friction="{p.red_box_friction:.10g} 0.005 0.0001" priority="1" '
-        'rgba="0.85 0.1 0.1 1"/></body>'
+        f'solref="{_f(p.red_box_solref)}" rgba="0.85 0.1 0.1 1"/></body>'
     )
     return "".join(parts)

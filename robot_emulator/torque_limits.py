@@ -23,9 +23,7 @@ class TorqueLimiter:
         applied_Nm: the last applied torque [Nm], shape (dof,).
     """
 
-    def __init__(
-        self, tau_max_Nm: FloatArray, tau_rate_max_Nm_per_s: FloatArray, period_s: float
-    ) -> None:
+    def __init__(self, tau_max_Nm: FloatArray, tau_rate_max_Nm_per_s: FloatArray, period_s: float) -> None:
         """Set up the limiter.
 
         Args:
@@ -36,13 +34,9 @@ class TorqueLimiter:
         tau_max = np.asarray(tau_max_Nm, dtype=np.float64).copy()
         rate = np.asarray(tau_rate_max_Nm_per_s, dtype=np.float64).copy()
         if tau_max.ndim != 1 or not np.all(np.isfinite(tau_max)) or np.any(tau_max <= 0):
-            raise ParameterError(
-                "tau_max_Nm", f"got {tau_max!r}", "finite values > 0, shape (dof,)"
-            )
+            raise ParameterError("tau_max_Nm", f"got {tau_max!r}", "finite values > 0, shape (dof,)")
         if rate.shape != tau_max.shape or np.any(np.isnan(rate)) or np.any(rate <= 0):
-            raise ParameterError(
-                "tau_rate_max_Nm_per_s", f"got {rate!r}", "values > 0 or inf, shape (dof,)"
-            )
+            raise ParameterError("tau_rate_max_Nm_per_s", f"got {rate!r}", "values > 0 or inf, shape (dof,)")
         if not (math.isfinite(period_s) and period_s > 0):
             raise ParameterError("period_s", f"got {period_s!r}", "> 0 [s]")
         self.tau_max_Nm = tau_max
@@ -73,9 +67,7 @@ class TorqueLimiter:
         """
         if not isinstance(tau_Nm, np.ndarray) or tau_Nm.shape != self._shape:
             shape = getattr(tau_Nm, "shape", None)
-            raise ParameterError(
-                "tau_Nm", f"shape {shape}", f"a float array of shape ({self.dof},)"
-            )
+            raise ParameterError("tau_Nm", f"shape {shape}", f"a float array of shape ({self.dof},)")
         try:
             finite = np.isfinite(tau_Nm, out=self._flags).all()
         except TypeError:

@@ -118,8 +118,10 @@ def test_invalid_impedance_and_limits() -> None:
 
 def test_toml_errors(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
-    bad.write_text('name = "x"\nkind = "pd"\ndof = 2\n[gains]\nkp = [1, 2]\nkd = [1, 2]\ncolour = 3\n'
-                   "[limits]\ntau_max_Nm = 5\n")
+    bad.write_text(
+        'name = "x"\nkind = "pd"\ndof = 2\n[gains]\nkp = [1, 2]\nkd = [1, 2]\ncolour = 3\n'
+        "[limits]\ntau_max_Nm = 5\n"
+    )
     with pytest.raises(ParameterError, match=r"gains\.colour: is unknown"):
         load_params(bad)
     bad.write_text('name = "x"\nkind = "lqr"\ndof = 2\n[gains]\n[limits]\ntau_max_Nm = 5\n')
@@ -129,6 +131,8 @@ def test_toml_errors(tmp_path: Path) -> None:
     with pytest.raises(ParameterError, match="not valid TOML"):
         load_params(bad)
     good = tmp_path / "good.toml"
-    good.write_text('name = "x"\nkind = "pd"\ndof = 2\n[gains]\nkp = 3\nkd = [1, 2]\n[limits]\ntau_max_Nm = 5\n')
+    good.write_text(
+        'name = "x"\nkind = "pd"\ndof = 2\n[gains]\nkp = 3\nkd = [1, 2]\n[limits]\ntau_max_Nm = 5\n'
+    )
     p = load_params(good)
     assert isinstance(p, PDParams) and p.kp == (3.0, 3.0) and p.limits.tau_max_Nm == (5.0, 5.0)

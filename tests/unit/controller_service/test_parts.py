@@ -16,7 +16,9 @@ DT = 1e-3
 
 
 def test_reference_equals_desired_without_contact() -> None:
-    model = ReferenceModel(ImpedanceParams(dof=2, Mr=(1.0, 1.0), Br=(20.0, 6.0), Kr=(1.0, 10.0), tau_d=(0.0, 0.0)))
+    model = ReferenceModel(
+        ImpedanceParams(dof=2, Mr=(1.0, 1.0), Br=(20.0, 6.0), Kr=(1.0, 10.0), tau_d=(0.0, 0.0))
+    )
     model.reset()
     traj = np.array([[0.3, -1.0], [0.1, 0.2], [0.0, 0.5]])
     for _ in range(1000):

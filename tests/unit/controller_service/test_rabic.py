@@ -33,7 +33,11 @@ def one_dof_params(k1: float, k2: float, **kw: object) -> RabicParams:
 
 
 SINE = SineTrajectory(
-    name="sine", offset_rad=(0.2,), amplitude_rad=(0.5,), omega_rad_per_s=(1.0,), smooth_start=(False,)
+    name="sine",
+    offset_rad=(0.2,),
+    amplitude_rad=(0.5,),
+    omega_rad_per_s=(1.0,),
+    smooth_start=(False,),
 )
 
 
@@ -124,7 +128,10 @@ def test_psi_hat_never_negative_and_phi_bound_clamps() -> None:
 def test_anti_windup_freezes_integral_under_saturation() -> None:
     params = one_dof_params(2.0, 2.0)
     limited = RabicParams(
-        **{**{f: getattr(params, f) for f in params.__dataclass_fields__}, "limits": LimitParams(dof=1, tau_max_Nm=(0.5,))}
+        **{
+            **{f: getattr(params, f) for f in params.__dataclass_fields__},
+            "limits": LimitParams(dof=1, tau_max_Nm=(0.5,)),
+        }
     )
     ctrl = RabicController(limited, SINE, DT)
     q, dq = np.array([2.0]), np.array([0.0])

@@ -35,9 +35,7 @@ def test_rate_limit_is_relative_to_last_applied() -> None:
     np.testing.assert_allclose(lim.applied_Nm, out)
 
 
-@pytest.mark.parametrize(
-    "bad", [np.array([np.nan, 0.0]), np.array([0.0, np.inf]), np.zeros(3), [0.0, 0.0]]
-)
+@pytest.mark.parametrize("bad", [np.array([np.nan, 0.0]), np.array([0.0, np.inf]), np.zeros(3), [0.0, 0.0]])
 def test_check_rejects(bad: object) -> None:
     with pytest.raises(ValueError, match="tau_Nm"):
         _limiter().check(bad)  # type: ignore[arg-type]

@@ -178,9 +178,7 @@ def test_deterministic_repeat_through_contact() -> None:
             target = np.array(WMM_NOMINAL_Q_rad)
             target[:2] = 8 * math.sin(0.2 * math.pi * t / 2.5)
             target[2] = 1.2 * math.sin(0.3 * math.pi * t / 2.5)
-            st = robot.step(
-                np.array([60, 60, 480, 600, 480, 480, 420, 480, 28.8]) * (target - st.q_rad)
-            )
+            st = robot.step(np.array([60, 60, 480, 600, 480, 480, 420, 480, 28.8]) * (target - st.q_rad))
             rows.append(np.concatenate([st.q_rad, st.tau_ext_Nm, [st.contact_force_N]]))
         return np.array(rows)
 

@@ -1,0 +1,180 @@
+"""`rabic up`: emulator, controller (and dashboard) as separate processes, one summary."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from types import FrameType
+
+import zenoh
+
+from rabic_cli.common import scenario_for
+from rabic_cli.procs import Child, rabic_argv, stop_all, wait_any
+from rabic_contract.codec import decode_health
+from rabic_contract.errors import DecodeError
+from rabic_contract.keys import RobotKeys
+from rabic_contract.messages import HealthMsg
+from rabic_contract.zenoh_config import DEFAULT_HUB_ENDPOINT, ZenohOptions, open_session
+
+log = logging.getLogger("rabic.up")
+
+
+@dataclass(frozen=True)
+class UpConfig:
+    """What `rabic up` was asked to run.
+
+    Attributes:
+        zenoh_argv: zenoh options for every child (empty: the local default hub).
+        rt: real-time scheduling for both loops, each pinned to its own CPU.
+        duration_s: stop by itself after this long (None: until Ctrl-C / SIGTERM).
+    """
+
+    model: str = "fr3"
+    robot_id: str | None = None
+    scenario: str | None = None
+    controller: str = "rabic"
+    dashboard: bool = True
+    rt: bool = False
+    duration_s: float | None = None
+    zenoh_argv: list[str] = field(default_factory=list)
+    record: str | None = None
+    dashboard_port: int = 8080
+
+
+def _hub_of(argv: list[str]) -> str:
+    if "--hub" in argv:
+        return argv[argv.index("--hub") + 1]
+    return DEFAULT_HUB_ENDPOINT
+
+
+def summary_lines(h: HealthMsg | None, seconds: float) -> list[str]:
+    """The one-screen deadline-health summary."""
+    if h is None:
+        return ["no health message received from the robot"]
+    rate = 100.0 * h.misses / h.cycles if h.cycles else 0.0
+    rej = ", ".join(f"{k} {v}" for k, v in sorted(h.rejected.items())) or "none"
+    return [
+        f"ran {seconds:.1f} s: {h.cycles} cycles at 1 kHz",
+        f"misses {h.misses} ({rate:.3f} %), stale {h.stale}, rejected: {rej}",
+        f"consecutive misses max {h.consecutive_misses_max}, success rate min {h.success_rate_min:.2f}",
+        f"round trip µs: p50 {h.rtt_us.p50_us:.0f}  p90 {h.rtt_us.p90_us:.0f}  "
+        f"p99 {h.rtt_us.p99_us:.0f}  p99.9 {h.rtt_us.p999_us:.0f}  max {h.rtt_us.max_us:.0f} (last 2 s)",
+        f"tick jitter µs: p99 {h.jitter_us.p99_us:.0f}  max {h.jitter_us.max_us:.0f}",
+        f"reflex: {h.reflex_reason or 'none'}, mode {h.mode}, lease {h.lease_holder or 'free'}",
+    ]
+
+
+def run(cfg: UpConfig) -> int:
+    """Start everything, print what runs where, stop all cleanly on a signal."""
+    scenario = scenario_for(cfg.model, cfg.scenario)
+    robot = cfg.robot_id or cfg.model
+    zargs = list(cfg.zenoh_argv)
+    hub = _hub_of(zargs)
+    rt_emu = ["--rt", "--cpus", "1"] if cfg.rt else []
+    rt_ctl = ["--rt", "--cpus", "0"] if cfg.rt else []
+    children = [
+        Child(
+            "emulator",
+            rabic_argv(
+                "emulator",
+                "--model",
+                scenario.model,
+                "--robot",
+                robot,
+                "--scenario",
+                scenario.name,
+                *rt_emu,
+                *zargs,
+            ),
+        ),
+        Child(
+            "controller",
+            rabic_argv(
+                "controller",
+                "--robot",
+                robot,
+                "--controller",
+                cfg.controller,
+                "--scenario",
+                scenario.name,
+                *rt_ctl,
+                *zargs,
+            ),
+        ),
+    ]
+    port = cfg.dashboard_port
+    if cfg.dashboard:
+        children.append(
+            Child("dashboard", rabic_argv("dashboard", "--robot", robot, "--port", str(port), *zargs))
+        )
+    if cfg.record:
+        children.append(
+            Child("recorder", rabic_argv("record", "--robot", robot, "--out", cfg.record, *zargs))
+        )
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        del frame
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    last: list[HealthMsg | None] = [None]
+    health_key = RobotKeys.for_robot(robot).health
+
+    def on_health(sample: zenoh.Sample) -> None:
+        with contextlib.suppress(DecodeError):
+            last[0] = decode_health(sample.payload.to_bytes())
+
+    t0 = time.monotonic()
+    session_opts = (
+        ZenohOptions(hub_endpoint=hub)
+        if "--config" not in zargs
+        else ZenohOptions(config_file=zargs[zargs.index("--config") + 1])
+    )
+    try:
+        with open_session(session_opts) as session:
+            sub = session.declare_subscriber(health_key, on_health)
+            for c in children:
+                c.start()
+                if c.name == "emulator":
+                    time.sleep(0.2)  # let the hub listen first (the others retry anyway)
+            print(f"rabic up: scenario {scenario.name} ({scenario.description})")
+            print(f"  emulator   pid {children[0].pid}: {scenario.model} robot {robot!r}, zenoh hub {hub}")
+            print(f"  controller pid {children[1].pid}: {cfg.controller}")
+            if cfg.dashboard:
+                print(f"  dashboard  pid {children[2].pid}: http://127.0.0.1:{port}")
+            print("  Ctrl-C stops everything", flush=True)
+            until = None if cfg.duration_s is None else t0 + cfg.duration_s
+            while not stop.is_set():
+                gone = wait_any(children, until=min(time.monotonic() + 0.5, until or float("inf")))
+                if gone is not None:
+                    log.error(
+                        "%s exited (code %s): stopping everything",
+                        gone.name,
+                        gone.proc.returncode if gone.proc else None,
+                    )
+                    break
+                if until is not None and time.monotonic() >= until:
+                    break
+            codes = stop_all(children)
+            time.sleep(0.3)  # the emulator's final health message
+            sub.undeclare()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        stop_all(children)
+    print(
+        "\n".join(
+            [
+                "",
+                "deadline health:",
+                *("  " + line for line in summary_lines(last[0], time.monotonic() - t0)),
+            ]
+        )
+    )
+    print("exit codes: " + ", ".join(f"{k} {v}" for k, v in codes.items()))
+    return 0

@@ -1,0 +1,184 @@
+"""`rabic scenario run NAME --transport zenoh`: emulator and controller as separate
+processes in lock-step; the logs of both sides are merged into the same outputs as the
+in-process run."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller_service.params import RabicParams
+from rabic_cli.mcap_log import write_run_mcap
+from rabic_cli.metrics import compute_metrics
+from rabic_cli.plots import write_plots
+from rabic_cli.runlog import RunLog
+from rabic_cli.runner import RunOptions, scenario_params
+from rabic_cli.scenarios import Scenario
+
+CONTROLLER_FIELDS = ("tau_cmd", "theta_d", "theta_r", "xi1", "xi2", "z", "psi_hat", "phi_hat")
+ROBOT_FIELDS = (
+    "t_s",
+    "q",
+    "dq",
+    "tau_applied",
+    "tau_measured",
+    "tau_ext",
+    "contact_force",
+    "torque_limited",
+)
+
+
+def free_port() -> int:
+    """A free TCP port on loopback."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _zenoh_argv(ns: argparse.Namespace | None, hub: str) -> list[str]:
+    argv = ["--hub", hub]
+    if ns is None:
+        return argv
+    if getattr(ns, "zenoh_config", None):
+        argv += ["--config", ns.zenoh_config]
+    for e in getattr(ns, "zenoh_connect", []) or []:
+        argv += ["--connect", e]
+    for k, v in getattr(ns, "zenoh_cfg", []) or []:
+        argv += ["--cfg", f"{k}:{v}"]
+    return argv
+
+
+def run_lockstep_pair(
+    scenario: Scenario,
+    steps: int,
+    workdir: Path,
+    opts: RunOptions,
+    zenoh_ns: argparse.Namespace | None = None,
+    timeout_s: float = 600.0,
+) -> tuple[Path, Path, float]:
+    """Run emulator and controller processes in lock-step for ``steps`` commands.
+
+    Returns the two log files and the wall time of the exchange [s].
+    """
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    zargs = _zenoh_argv(zenoh_ns, hub)
+    robot_log = workdir / "robot.npz"
+    ctrl_log = workdir / "controller.npz"
+    rabic = [sys.executable, "-m", "rabic_cli.main"]
+    emu_cmd = [
+        *rabic,
+        "emulator",
+        "--model",
+        scenario.model,
+        "--scenario",
+        scenario.name,
+        "--lockstep",
+        "--steps",
+        str(steps),
+        "--log",
+        str(robot_log),
+        *zargs,
+    ]
+    ctl_cmd = [
+        *rabic,
+        "controller",
+        "--robot",
+        scenario.model,
+        "--controller",
+        scenario.controller,
+        "--scenario",
+        scenario.name,
+        "--steps",
+        str(steps),
+        "--log",
+        str(ctrl_log),
+        "--scenario-start",
+        *zargs,
+    ]
+    if opts.no_obstacle:
+        emu_cmd.append("--no-obstacle")
+    if opts.params_file:
+        ctl_cmd += ["--params", opts.params_file]
+    t0 = time.perf_counter()
+    emu = subprocess.Popen(emu_cmd)
+    try:
+        ctl = subprocess.Popen(ctl_cmd)
+        try:
+            rc_ctl = ctl.wait(timeout=timeout_s)
+        finally:
+            if ctl.poll() is None:
+                ctl.terminate()
+                ctl.wait(timeout=10)
+        rc_emu = emu.wait(timeout=30)
+    finally:
+        if emu.poll() is None:
+            emu.terminate()
+            emu.wait(timeout=10)
+    wall = time.perf_counter() - t0
+    if rc_ctl != 0 or rc_emu != 0:
+        raise RuntimeError(f"lock-step run failed: controller exit {rc_ctl}, emulator exit {rc_emu}")
+    return robot_log, ctrl_log, wall
+
+
+def merge_logs(robot_log: Path, ctrl_log: Path, steps: int, dof: int, n_terms: int) -> RunLog:
+    """One :class:`RunLog` from the two sides' logs."""
+    log = RunLog(steps=steps, dof=dof, n_terms=n_terms)
+    with np.load(robot_log) as r:
+        for name in ROBOT_FIELDS:
+            getattr(log, name)[:] = r[name]
+        log.scene = json.loads(str(r["scene"]))
+    with np.load(ctrl_log) as c:
+        for name in CONTROLLER_FIELDS:
+            getattr(log, name)[:] = c[name]
+    return log
+
+
+def run_over_zenoh(
+    scenario: Scenario, out_dir: Path | None, opts: RunOptions, zenoh_ns: argparse.Namespace | None
+) -> dict[str, Any]:
+    """The lock-step counterpart of :func:`rabic_cli.runner.run_inprocess`."""
+    from rabic_cli.backends import make_backend
+
+    params = scenario_params(scenario, opts)
+    probe = make_backend(scenario.model, scenario.name, scenario.box_mass_kg, opts.no_obstacle)
+    meta = probe.meta
+    extra: dict[str, Any] = getattr(probe, "describe", dict)()
+    probe.close()
+    duration = opts.duration_s if opts.duration_s is not None else scenario.duration_s
+    steps = round(duration / meta.period_s)
+    n_terms = params.n_terms if isinstance(params, RabicParams) else 1
+    with tempfile.TemporaryDirectory(prefix="rabic-lockstep-") as tmp:
+        robot_log, ctrl_log, wall = run_lockstep_pair(scenario, steps, Path(tmp), opts, zenoh_ns)
+        log = merge_logs(robot_log, ctrl_log, steps, meta.dof, n_terms)
+    metrics: dict[str, Any] = {
+        "scenario": scenario.name,
+        "robot": scenario.model,
+        "controller": scenario.controller,
+        "params": params.name,
+        "box_mass_kg": None if opts.no_obstacle else scenario.box_mass_kg,
+        "no_obstacle": opts.no_obstacle,
+        "transport": "zenoh",
+        "wall_s": round(wall, 4),
+        "realtime_factor": round(duration / wall, 2) if wall > 0 else None,
+        "joint_names": list(meta.joint_names),
+        "gravity_compensated": meta.gravity_compensated,
+        **extra,
+    }
+    metrics.update(compute_metrics(log, meta.period_s))
+    if out_dir is not None:
+        run_dir = out_dir / (scenario.name + ("-free" if opts.no_obstacle else ""))
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if opts.write_outputs:
+            write_plots(log, list(meta.joint_names), f"{scenario.name} (zenoh)", run_dir)
+            metrics["mcap_messages"] = write_run_mcap(log, run_dir / "log.mcap")
+        (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    return metrics

@@ -1,0 +1,48 @@
+"""Real-time settings where permitted: SCHED_FIFO for the calling thread, CPU affinity,
+locked memory. Each falls back with a clear warning where it is not permitted."""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import os
+
+log = logging.getLogger("rabic.rt")
+
+MCL_CURRENT = 1
+MCL_FUTURE = 2
+
+
+def lock_memory() -> bool:
+    """mlockall(MCL_CURRENT | MCL_FUTURE): no page faults in the loop later."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    except OSError:
+        log.warning("real time: no libc, memory not locked")
+        return False
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        err = ctypes.get_errno()
+        log.warning("real time: mlockall failed (%s); memory not locked", os.strerror(err))
+        return False
+    return True
+
+
+def make_thread_realtime(priority: int = 80, cpus: set[int] | None = None) -> bool:
+    """SCHED_FIFO at ``priority`` for the calling thread only (Zenoh's own threads keep
+    the normal policy, so a busy loop cannot starve them), and pin it to ``cpus``."""
+    ok = True
+    if cpus:
+        try:
+            os.sched_setaffinity(0, cpus)
+        except OSError as exc:
+            log.warning("real time: cannot pin to CPUs %s (%s)", sorted(cpus), exc)
+            ok = False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        log.warning(
+            "real time: SCHED_FIFO refused (%s): needs root or CAP_SYS_NICE; running at normal priority",
+            exc,
+        )
+        ok = False
+    return ok

@@ -1,0 +1,291 @@
+"""Every message survives encode → decode; the reusable encoders match the generic ones."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import msgpack
+import numpy as np
+import pytest
+from contract_samples import DOF, KINDS, codecs, sample_messages, sample_state
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rabic_contract import codec
+from rabic_contract.errors import DecodeError, ParameterError
+from rabic_contract.messages import SCHEMA_VERSION, CommandMsg, StateMsg, TelemetryMsg
+from rabic_contract.robot import MODES, RobotState
+
+
+def assert_same(a: Any, b: Any, where: str = "") -> None:
+    """Field-by-field equality that understands numpy arrays and nested dataclasses."""
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        assert type(a) is type(b), where
+        for f in dataclasses.fields(a):
+            assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=where)
+        assert np.asarray(a).shape == np.asarray(b).shape, where
+    else:
+        assert a == b, where
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_message_round_trips(kind: str) -> None:
+    c = codecs()[kind]
+    msg = sample_messages()[kind]
+    data = c.encode(msg)
+    assert isinstance(data, bytes)
+    m = msgpack.unpackb(data)
+    assert m["v"] == SCHEMA_VERSION
+    assert m["kind"] == kind
+    assert_same(c.decode(data), msg, kind)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_decoders_accept_bytearray_and_memoryview(kind: str) -> None:
+    c = codecs()[kind]
+    data = c.encode(sample_messages()[kind])
+    assert_same(c.decode(bytearray(data)), c.decode(data))
+    assert_same(c.decode(memoryview(data)), c.decode(data))
+
+
+def test_pd_telemetry_round_trips_without_rabic_fields() -> None:
+    full = sample_messages()["telemetry"]
+    assert isinstance(full, TelemetryMsg)
+    pd = dataclasses.replace(
+        full,
+        controller="pd",
+        theta_r_rad=None,
+        xi1=None,
+        xi2=None,
+        z=None,
+        phi_hat=None,
+        psi_hat=None,
+    )
+    data = codec.encode_telemetry(pd)
+    assert "phi_hat" not in msgpack.unpackb(data)
+    decoded = codec.decode_telemetry(data)
+    assert_same(decoded, pd)
+    assert decoded.n_terms == 0
+
+
+def test_pd_telemetry_accepts_empty_rabic_fields() -> None:
+    m = msgpack.unpackb(codec.encode_telemetry(sample_messages()["telemetry"]))
+    m["controller"] = "pd"
+    for key in ("theta_r_rad", "xi1", "xi2", "z", "phi_hat", "psi_hat"):
+        m[key] = b""
+    decoded = codec.decode_telemetry(msgpack.packb(m))
+    assert decoded.phi_hat is None
+    assert decoded.xi1 is None
+
+
+def test_phi_hat_is_row_major_dof_by_n_terms() -> None:
+    msg = sample_messages()["telemetry"]
+    assert isinstance(msg, TelemetryMsg)
+    assert msg.phi_hat is not None
+    m = msgpack.unpackb(codec.encode_telemetry(msg))
+    flat = np.frombuffer(m["phi_hat"], dtype="<f8")
+    n_terms = m["n_terms"]
+    assert flat[1 * n_terms + 2] == msg.phi_hat[1, 2]
+
+
+def test_meta_keeps_infinite_limits() -> None:
+    msg = sample_messages()["meta"]
+    meta = dataclasses.replace(
+        msg.meta,
+        q_min_rad=(-np.inf,) * DOF,
+        q_max_rad=(np.inf,) * DOF,
+        tau_rate_max_Nm_per_s=(np.inf,) * DOF,
+        dq_max_rad_per_s=(np.inf,) * DOF,
+    )
+    decoded = codec.decode_meta(codec.encode_meta(dataclasses.replace(msg, meta=meta)))
+    assert decoded.meta == meta
+
+
+def test_decoded_arrays_are_float64_read_only() -> None:
+    msg = codec.decode_state(codec.encode_state(sample_messages()["state"]))
+    assert msg.state.q_rad.dtype == np.float64
+    with pytest.raises(ValueError, match="read-only"):
+        msg.state.q_rad[0] = 1.0
+    assert msg.state.pose_ee.shape == (16,)
+
+
+# ---------------------------------------------------------------- reusable encoders
+
+finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False)
+
+
+@st.composite
+def states(draw: st.DrawFn) -> RobotState:
+    dof = draw(st.integers(1, 12))
+
+    def vec(n: int) -> np.ndarray:
+        return np.array(draw(st.lists(finite, min_size=n, max_size=n)))
+
+    return RobotState(
+        dof=dof,
+        tick=draw(st.integers(0, 2**64 - 1)),
+        time_s=draw(st.floats(0, 1e6)),
+        q_rad=vec(dof),
+        dq_rad_per_s=vec(dof),
+        tau_cmd_Nm=vec(dof),
+        tau_measured_Nm=vec(dof),
+        tau_ext_Nm=vec(dof),
+        pose_ee=vec(16),
+        contact_force_N=draw(st.floats(0, 1e4)),
+        mode=draw(st.sampled_from(MODES)),
+        reflex=draw(st.booleans()),
+        torque_limited=draw(st.booleans()),
+        success_rate=draw(st.floats(0, 1)),
+    )
+
+
+u64 = st.integers(0, 2**64 - 1)
+
+
+@settings(deadline=None)
+@given(state=states(), seq=u64, t_send_ns=u64)
+def test_state_encoder_matches_generic_encoder(state: RobotState, seq: int, t_send_ns: int) -> None:
+    enc = codec.StateEncoder("fr3", state.dof)
+    fast = enc.encode(state, seq, t_send_ns)
+    generic = codec.encode_state(StateMsg("fr3", seq, t_send_ns, state))
+    assert msgpack.unpackb(fast) == msgpack.unpackb(generic)
+    decoded = codec.decode_state(fast, state.dof)
+    assert decoded.seq == seq
+    assert decoded.t_send_ns == t_send_ns
+    assert_same(decoded.state, state)
+
+
+@settings(deadline=None)
+@given(
+    tau=st.lists(finite, min_size=1, max_size=12),
+    state_seq=u64,
+    seq=u64,
+    t_send_ns=u64,
+)
+def test_command_encoder_matches_generic_encoder(
+    tau: list[float], state_seq: int, seq: int, t_send_ns: int
+) -> None:
+    arr = np.array(tau)
+    enc = codec.CommandEncoder("ctl", arr.size)
+    fast = enc.encode(arr, state_seq, seq, t_send_ns)
+    generic = codec.encode_command(CommandMsg("ctl", seq, t_send_ns, state_seq, arr))
+    assert msgpack.unpackb(fast) == msgpack.unpackb(generic)
+    assert_same(codec.decode_command(fast, arr.size), CommandMsg("ctl", seq, t_send_ns, state_seq, arr))
+
+
+def test_reused_encoder_does_not_change_earlier_output() -> None:
+    enc = codec.StateEncoder("fr3", DOF)
+    s = sample_state()
+    first = enc.encode(s, 1, 100)
+    copy = bytes(first)
+    s2 = sample_state(seed=5)
+    s2.mode = "reflex"
+    second = enc.encode(s2, 2, 200)
+    assert first == copy
+    assert codec.decode_state(second).state.mode == "reflex"
+    assert codec.decode_state(first).state.mode == "move"
+
+
+def test_encoders_default_send_time_is_monotonic_now() -> None:
+    import time
+
+    before = time.monotonic_ns()
+    msg = codec.decode_state(codec.StateEncoder("fr3", DOF).encode(sample_state(), 0))
+    cmd = codec.decode_command(codec.CommandEncoder("c", DOF).encode(np.zeros(DOF), 0, 0), DOF)
+    after = time.monotonic_ns()
+    assert before <= msg.t_send_ns <= cmd.t_send_ns <= after
+
+
+def test_command_encoder_converts_other_dtypes() -> None:
+    enc = codec.CommandEncoder("c", 3)
+    out = codec.decode_command(enc.encode(np.array([1, 2, 3], dtype=np.float32), 0, 0), 3)
+    np.testing.assert_array_equal(out.tau_Nm, [1.0, 2.0, 3.0])
+
+
+@pytest.mark.parametrize("bad", [-1, 2**64])
+def test_encoders_reject_out_of_range_seq(bad: int) -> None:
+    with pytest.raises(ParameterError):
+        codec.StateEncoder("fr3", DOF).encode(sample_state(), bad)
+    with pytest.raises(ParameterError):
+        codec.CommandEncoder("c", DOF).encode(np.zeros(DOF), 0, bad)
+
+
+def test_encoders_reject_wrong_shapes_and_modes() -> None:
+    enc = codec.StateEncoder("fr3", DOF)
+    with pytest.raises(ParameterError):
+        enc.encode(sample_state(dof=6), 0)
+    s = sample_state()
+    s.q_rad = np.zeros(1)  # would broadcast silently without the shape check
+    with pytest.raises(ParameterError):
+        enc.encode(s, 0)
+    s = sample_state()
+    s.mode = "dancing"
+    with pytest.raises(ParameterError):
+        enc.encode(s, 0)
+    with pytest.raises(ParameterError):
+        codec.CommandEncoder("c", DOF).encode(np.zeros(DOF + 1), 0, 0)
+    with pytest.raises(ParameterError):
+        codec.StateEncoder("bad/id", DOF)
+    with pytest.raises(ParameterError):
+        codec.CommandEncoder("", DOF)
+
+
+def test_encode_control_rejects_unknown_verb_and_stray_arg() -> None:
+    from rabic_contract.messages import ControlMsg
+
+    with pytest.raises(ParameterError):
+        codec.encode_control(ControlMsg("op", 0, 0, "explode"))
+    with pytest.raises(ParameterError):
+        codec.encode_control(ControlMsg("op", 0, 0, "estop", arg="now"))
+    with pytest.raises(ParameterError):
+        codec.encode_control(ControlMsg("op", 0, 0, "switch_controller", arg="lqr"))
+
+
+# ---------------------------------------------------------------- reject counter
+
+
+def test_reject_counter_counts_by_reason_and_total() -> None:
+    counter = codec.RejectCounter()
+    for data in (b"\xc1", b"\x01", msgpack.packb({"v": 99})):
+        try:
+            codec.decode_command(data, DOF)
+        except DecodeError as exc:
+            counter.add(exc)
+    counter.add("lease")
+    assert counter.counts == {"malformed": 2, "version": 1, "lease": 1}
+    assert counter.total == 4
+    assert counter["dof"] == 0
+    snap = counter.snapshot()
+    counter.clear()
+    assert counter.total == 0
+    assert not counter.counts
+    assert snap["malformed"] == 2
+
+
+def test_hot_path_codec_is_not_grossly_slow() -> None:
+    """A breakage guard, not a speed goal (bench_contract_codec.py prints the figures).
+
+    Measured ~16 µs (state) and ~6 µs (command) per encode+decode on a 2-core machine;
+    200 µs (a fifth of the 1 ms period) only fails on an accidental slow path.
+    """
+    import statistics
+    import time
+
+    state = sample_state()
+    s_enc = codec.StateEncoder("fr3", DOF)
+    c_enc = codec.CommandEncoder("ctl", DOF)
+    tau = np.zeros(DOF)
+    samples_state, samples_cmd = [], []
+    for _ in range(200):
+        t0 = time.perf_counter_ns()
+        codec.decode_state(s_enc.encode(state, 1), DOF)
+        t1 = time.perf_counter_ns()
+        codec.decode_command(c_enc.encode(tau, 1, 1), DOF)
+        t2 = time.perf_counter_ns()
+        samples_state.append(t1 - t0)
+        samples_cmd.append(t2 - t1)
+    assert statistics.median(samples_state) < 200_000
+    assert statistics.median(samples_cmd) < 200_000
