@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Callable, Sequence
 
@@ -181,6 +182,37 @@ def _bench_lockstep(ns: argparse.Namespace) -> int:
     return run(ns.json, ns.seconds, ns.model)
 
 
+# Subcommands implemented in their own modules: each module has
+# ``add_arguments(parser)`` (must not import heavy optional dependencies) and ``run(ns) -> int``.
+PLUGINS = (
+    ("dashboard", "dashboard.cli", "the viser web dashboard (its own process)"),
+    ("bridge", "franka_bridge.cli", "bridges to real robots (bridge franka --robot-ip HOST)"),
+    ("record", "rabic_cli.record_cmd", "record every message of a robot to an MCAP file"),
+    ("replay", "rabic_cli.replay_cmd", "re-publish an MCAP recording at its pace (or faster)"),
+)
+
+
+def _plugin_runner(module_name: str) -> Handler:
+    def handler(ns: argparse.Namespace) -> int:
+        module = importlib.import_module(module_name)
+        setup_logging(getattr(ns, "verbose", False))
+        result: int = module.run(ns)
+        return result
+
+    return handler
+
+
+def _add_plugins(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    for name, module_name, help_text in PLUGINS:
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError:
+            continue  # not installed in this checkout
+        p = sub.add_parser(name, help=help_text)
+        module.add_arguments(p)
+        p.set_defaults(func=_plugin_runner(module_name))
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     p = argparse.ArgumentParser(prog="rabic", description="RABIC hardware-in-the-loop service")
@@ -283,6 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     bk.add_argument("--model", choices=("fr3", "wmm"), default="fr3")
     bk.add_argument("--verbose", action="store_true")
     bk.set_defaults(func=_bench_lockstep)
+    _add_plugins(sub)
     return p
 
 

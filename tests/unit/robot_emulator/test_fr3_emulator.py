@@ -230,3 +230,11 @@ def test_scene_params_are_kept() -> None:
 def test_constructor_validates(kwargs: dict[str, float]) -> None:
     with pytest.raises(ParameterError):
         FR3Emulator(no_obstacle=True, **kwargs)  # type: ignore[arg-type]
+
+
+def test_friction_compensation_scales_frictionloss() -> None:
+    full = FR3Emulator(no_obstacle=True)
+    half = FR3Emulator(no_obstacle=True, friction_compensation=0.5)
+    np.testing.assert_allclose(half.model.dof_frictionloss, 0.5 * np.asarray(full.model.dof_frictionloss))
+    with pytest.raises(ParameterError):
+        FR3Emulator(no_obstacle=True, friction_compensation=1.5)

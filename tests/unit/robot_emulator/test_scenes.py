@@ -38,6 +38,7 @@ def _robot_obstacle_contact(m: mujoco.MjModel, d: mujoco.MjData) -> str | None:
         {"box_friction": float("nan")},
         {"pedestal_height_m": -0.1},
         {"box_xy_m": (0.0, 0.05)},
+        {"box_solref": (0.0, 1.0)},
     ],
 )
 def test_fr3_params_validated(kwargs: dict[str, object]) -> None:
@@ -53,6 +54,9 @@ def test_fr3_params_validated(kwargs: dict[str, object]) -> None:
         {"caster_radius_m": 0.2},
         {"red_box_friction": 9.0},
         {"table_xy_m": (float("inf"), 0.0)},
+        {"caster_y_m": 0.3},
+        {"caster_solref": (0.0, 1.0)},
+        {"red_box_solref": (0.02, -1.0)},
     ],
 )
 def test_wmm_params_validated(kwargs: dict[str, object]) -> None:
@@ -92,8 +96,14 @@ def test_wmm_wheels_and_casters() -> None:
     for name in ("wheel_right", "wheel_left"):
         j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
         np.testing.assert_allclose(m.jnt_axis[j], [0, 1, 0])
-    for name in ("wmm_caster_front", "wmm_caster_rear"):
+    for name in (
+        "wmm_caster_front_right",
+        "wmm_caster_front_left",
+        "wmm_caster_rear_right",
+        "wmm_caster_rear_left",
+    ):
         g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+        assert g >= 0
         assert m.geom_condim[g] == 1
         floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         assert m.geom_priority[g] > m.geom_priority[floor]  # its condim 1 wins
@@ -106,7 +116,10 @@ def test_wmm_wheels_and_casters() -> None:
     np.testing.assert_allclose(d.xpos[link0], [0, 0, 0.40], atol=1e-12)
     np.testing.assert_allclose(d.xmat[link0].reshape(3, 3)[:, 0], [-1, 0, 0], atol=1e-12)
     red_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "obstacle")
-    np.testing.assert_allclose(d.xpos[red_body][2], 0.73, atol=1e-9)
+    np.testing.assert_allclose(d.xpos[red_body][2], 0.45 + 0.168 + 0.08, atol=1e-9)
+    m2 = mujoco.MjModel.from_xml_string(wmm_scene_xml(WMMSceneParams(caster_y_m=0.0)))
+    for name in ("wmm_caster_front", "wmm_caster_rear"):
+        assert mujoco.mj_name2id(m2, mujoco.mjtObj.mjOBJ_GEOM, name) >= 0
 
 
 def test_wmm_trajectory_hits_red_box_with_link7_near_1p15s() -> None:

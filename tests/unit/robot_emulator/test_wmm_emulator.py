@@ -84,7 +84,9 @@ def test_equal_wheel_angles_drive_straight(free_wmm: WMMEmulator) -> None:
 def test_right_wheel_forward_turns_left(free_wmm: WMMEmulator) -> None:
     free_wmm.reset()
     tau = np.zeros(9)
-    tau[:2] = (4.0, -4.0)
+    # the drive wheels carry most of the weight (sprung casters): turning in place must
+    # overcome the scrub of the 5 cm wide wheels, ~4 Nm per wheel
+    tau[:2] = (12.0, -12.0)
     for _ in range(500):
         free_wmm.step(tau)
     obs = free_wmm.scene_observation()
@@ -153,7 +155,7 @@ def test_pose_ee_is_in_the_arm_base_frame(free_wmm: WMMEmulator) -> None:
     q0[2] = 0.4
     st = free_wmm.reset(q0)
     tau = np.zeros(9)
-    tau[:2] = (5.0, -2.0)
+    tau[:2] = (14.0, -8.0)
     for _ in range(600):
         st = free_wmm.step(tau)
     assert abs(free_wmm.scene_observation()["base_yaw_rad"]) > 0.01
