@@ -46,11 +46,9 @@ from rabic_contract.messages import (
 )
 from rabic_contract.ratelog import RateLimitedLog
 from rabic_contract.robot import MODE_ESTOP, MODE_MOVE, MODE_REFLEX, RobotMeta
-from rabic_contract.rt import lock_memory, make_thread_realtime
+from rabic_contract.rt import lock_memory, make_process_realtime, pin_process
 
 log = logging.getLogger("rabic.controller")
-
-_STOP = b"\x01"
 
 StateHook = Callable[[StateMsg, Controller], None]
 
@@ -169,9 +167,17 @@ class ControllerNode:
         self.stale = False
         self.stale_events = 0
         self._last_rx_ns = 0
-        self._stop = False
+        self._stop = threading.Event()
+        self._step_lock = threading.Lock()
         self._telemetry_seq = 0
-        self._wake: zenoh.Publisher | None = None
+        self._first = True
+        self._last_time = -1.0
+        self._last_mode = MODE_MOVE
+        self._cmd_seq = 0
+        self._tele_every = 20
+        self._cmd_pub: zenoh.Publisher | None = None
+        self._tele_pub: zenoh.Publisher | None = None
+        self._encoder: CommandEncoder | None = None
 
     @property
     def controller(self) -> Controller:
@@ -259,108 +265,115 @@ class ControllerNode:
 
     def stop(self) -> None:
         """End :meth:`run` (from another thread or a signal handler)."""
-        self._stop = True
-        wake = self._wake
-        if wake is not None:
-            wake.put(_STOP)
+        self._stop.set()
 
-    def _watchdog(self) -> None:
-        limit = int(self.cfg.stale_after_ms * 1e6)
-        while not self._stop:
-            time.sleep(0.005)
-            last = self._last_rx_ns
-            if last and not self.stale and time.monotonic_ns() - last > limit:
-                self.stale = True
-                self.stale_events += 1
-                log.warning(
-                    "robot %r stale: no state for %.0f ms; will restart on its return",
-                    self.cfg.robot_id,
-                    (time.monotonic_ns() - last) * 1e-6,
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        """One control step, run in the state subscriber's callback (Zenoh's receiving
+        thread, so no thread hand-off sits in the round trip): decode, (re)start if
+        needed, compute, publish the command."""
+        if self._stop.is_set():
+            return
+        now = time.monotonic_ns()
+        meta = self.meta
+        assert meta is not None
+        try:
+            msg = decode_state(sample.payload.to_bytes(), meta.dof)
+        except DecodeError as exc:
+            self.rejected.add(exc)
+            self._rlog.warning(exc.reason, "rejected state: %s", exc)
+            return
+        st = msg.state
+        with self._step_lock:
+            ctrl = self.controller
+            restart = (
+                self._first
+                or self.stale
+                or st.time_s < self._last_time
+                or (st.mode == MODE_MOVE and self._last_mode in (MODE_REFLEX, MODE_ESTOP))
+            )
+            if self._pending_switch:
+                self.active, self._pending_switch = self._pending_switch, ""
+                ctrl = self.controller
+                restart = True
+            if restart:
+                if not self._first:
+                    self.resets += 1
+                    log.info("restarting %s on the moving robot at t = %.3f s", ctrl.kind, st.time_s)
+                ctrl.reset(
+                    st.time_s,
+                    st.q_rad,
+                    st.dq_rad_per_s,
+                    st.tau_cmd_Nm,
+                    align_reference=self.cfg.align_first if self._first else True,
                 )
+                if self.stale:
+                    log.info("robot %r is back", self.cfg.robot_id)
+                self._first = False
+                self.stale = False
+            self._last_rx_ns = now
+            self._last_time = st.time_s
+            self._last_mode = st.mode
+            tau = ctrl.compute(st.time_s, st.q_rad, st.dq_rad_per_s, st.tau_ext_Nm)
+            pub, enc = self._cmd_pub, self._encoder
+            if pub is None or enc is None:
+                return
+            pub.put(enc.encode(tau, msg.seq, self._cmd_seq))
+            self._cmd_seq += 1
+            self.states += 1
+            if self.on_state is not None:
+                self.on_state(msg, ctrl)
+            if st.tick % self._tele_every == 0 and self._tele_pub is not None:
+                self._tele_pub.put(encode_telemetry(self._telemetry(msg, ctrl)))
+            if self.cfg.steps is not None and self.states >= self.cfg.steps:
+                self._stop.set()
 
     def run(self) -> int:
-        """Serve until stopped (or ``steps`` states); returns the number of states served."""
+        """Serve until stopped (or ``steps`` states); returns the number of states served.
+
+        The control steps run in the state callback; this thread watches for a silent
+        robot (stale after ``stale_after_ms``) and for the stop request.
+        """
         meta = self.meta
         assert meta is not None and self.controllers, "call connect() and use() first"
         cfg = self.cfg
         s = self.session
-        sub = s.declare_subscriber(self.keys.state, zenoh.handlers.RingChannel(2))
-        self._wake = s.declare_publisher(self.keys.state, allowed_destination=zenoh.Locality.SESSION_LOCAL)
-        pub = s.declare_publisher(
+        self._encoder = CommandEncoder(cfg.controller_id, meta.dof)
+        self._tele_every = max(1, round(1.0 / (meta.period_s * min(cfg.telemetry_hz, 50.0))))
+        self._cmd_pub = s.declare_publisher(
             self.keys.command,
             express=True,
             congestion_control=zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.REAL_TIME,
         )
-        tele = s.declare_publisher(self.keys.telemetry)
+        self._tele_pub = s.declare_publisher(self.keys.telemetry)
         ctl = s.declare_queryable(self.keys.control, self._on_control)
-        encoder = CommandEncoder(cfg.controller_id, meta.dof)
-        tele_every = max(1, round(1.0 / (meta.period_s * min(cfg.telemetry_hz, 50.0))))
-        watchdog = threading.Thread(target=self._watchdog, name="stale-watchdog", daemon=True)
-        watchdog.start()
+        sub = s.declare_subscriber(self.keys.state, self._on_state)
         if cfg.rt:
-            make_thread_realtime(70, set(cfg.rt_cpus) or None)
-            lock_memory()
-        first = True
-        last_mode = MODE_MOVE
-        last_time = -1.0
-        cmd_seq = 0
+            if cfg.rt_cpus:
+                pin_process(set(cfg.rt_cpus))
+            n = make_process_realtime()
+            log.info("real time: SCHED_FIFO on %d threads, memory locked: %s", n, lock_memory())
+        limit = int(cfg.stale_after_ms * 1e6)
         try:
-            while not self._stop and (cfg.steps is None or self.states < cfg.steps):
-                payload = sub.recv().payload.to_bytes()
-                if payload[:1] == _STOP:
-                    break
-                now = time.monotonic_ns()
-                try:
-                    msg = decode_state(payload, meta.dof)
-                except DecodeError as exc:
-                    self.rejected.add(exc)
-                    self._rlog.warning(exc.reason, "rejected state: %s", exc)
-                    continue
-                st = msg.state
-                ctrl = self.controller
-                restart = (
-                    first
-                    or self.stale
-                    or st.time_s < last_time
-                    or (st.mode == MODE_MOVE and last_mode in (MODE_REFLEX, MODE_ESTOP))
-                )
-                if self._pending_switch:
-                    self.active, self._pending_switch = self._pending_switch, ""
-                    ctrl = self.controller
-                    restart = True
-                if restart:
-                    if not first:
-                        self.resets += 1
-                        log.info("restarting %s on the moving robot at t = %.3f s", ctrl.kind, st.time_s)
-                    ctrl.reset(
-                        st.time_s,
-                        st.q_rad,
-                        st.dq_rad_per_s,
-                        st.tau_cmd_Nm,
-                        align_reference=cfg.align_first if first else True,
+            while not self._stop.wait(0.005):
+                last = self._last_rx_ns
+                if last and not self.stale and time.monotonic_ns() - last > limit:
+                    self.stale = True
+                    self.stale_events += 1
+                    log.warning(
+                        "robot %r stale: no state for %.0f ms; will restart on its return",
+                        cfg.robot_id,
+                        (time.monotonic_ns() - last) * 1e-6,
                     )
-                    first = False
-                    self.stale = False
-                self._last_rx_ns = now
-                last_time = st.time_s
-                last_mode = st.mode
-                tau = ctrl.compute(st.time_s, st.q_rad, st.dq_rad_per_s, st.tau_ext_Nm)
-                pub.put(encoder.encode(tau, msg.seq, cmd_seq))
-                cmd_seq += 1
-                self.states += 1
-                if self.on_state is not None:
-                    self.on_state(msg, ctrl)
-                if st.tick % tele_every == 0:
-                    tele.put(encode_telemetry(self._telemetry(msg, ctrl)))
         finally:
-            self._stop = True
-            watchdog.join(timeout=1.0)
-            for entity in (ctl, sub):
-                entity.undeclare()
-            wake, self._wake = self._wake, None
-            for p in (tele, pub, wake):
-                p.undeclare()
+            sub.undeclare()
+            with self._step_lock:  # let a running step finish before the publishers go
+                ctl.undeclare()
+                pubs = (self._tele_pub, self._cmd_pub)
+                self._tele_pub = None
+                self._cmd_pub = None
+                for p in pubs:
+                    p.undeclare()
         return self.states
 
     def _telemetry(self, msg: StateMsg, ctrl: Controller) -> TelemetryMsg:

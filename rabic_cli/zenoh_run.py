@@ -11,6 +11,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,27 @@ ROBOT_FIELDS = (
     "contact_force",
     "torque_limited",
 )
+
+
+@dataclass(frozen=True, slots=True)
+class SideLaunch:
+    """How to start one side (emulator or controller) of a lock-step pair.
+
+    Attributes:
+        prefix: words put before the command, e.g. ``("ip", "netns", "exec", "robot-ns")``
+            to run this side in another network namespace.
+        zenoh_argv: zenoh options of this side (e.g. ``("--config", "robot.json5",
+            "--connect", "tls/10.0.0.1:7447")``), replacing the shared ones (a private hub,
+            plus the ``--config/--connect/--cfg`` given to the run); ``None``: the shared ones.
+    """
+
+    prefix: tuple[str, ...] = ()
+    zenoh_argv: tuple[str, ...] | None = None
+
+    def argv(self, command: list[str], shared_zenoh_argv: list[str]) -> list[str]:
+        """The full command line of this side."""
+        zargs = shared_zenoh_argv if self.zenoh_argv is None else list(self.zenoh_argv)
+        return [*self.prefix, *command, *zargs]
 
 
 def free_port() -> int:
@@ -64,8 +86,14 @@ def run_lockstep_pair(
     opts: RunOptions,
     zenoh_ns: argparse.Namespace | None = None,
     timeout_s: float = 600.0,
+    *,
+    emulator: SideLaunch = SideLaunch(),
+    controller: SideLaunch = SideLaunch(),
 ) -> tuple[Path, Path, float]:
     """Run emulator and controller processes in lock-step for ``steps`` commands.
+
+    ``emulator`` and ``controller`` say how to start each side (default: locally, meeting at
+    a private loopback hub).
 
     Returns the two log files and the wall time of the exchange [s].
     """
@@ -86,7 +114,6 @@ def run_lockstep_pair(
         str(steps),
         "--log",
         str(robot_log),
-        *zargs,
     ]
     ctl_cmd = [
         *rabic,
@@ -102,16 +129,15 @@ def run_lockstep_pair(
         "--log",
         str(ctrl_log),
         "--scenario-start",
-        *zargs,
     ]
     if opts.no_obstacle:
         emu_cmd.append("--no-obstacle")
     if opts.params_file:
         ctl_cmd += ["--params", opts.params_file]
     t0 = time.perf_counter()
-    emu = subprocess.Popen(emu_cmd)
+    emu = subprocess.Popen(emulator.argv(emu_cmd, zargs))
     try:
-        ctl = subprocess.Popen(ctl_cmd)
+        ctl = subprocess.Popen(controller.argv(ctl_cmd, zargs))
         try:
             rc_ctl = ctl.wait(timeout=timeout_s)
         finally:
@@ -143,9 +169,19 @@ def merge_logs(robot_log: Path, ctrl_log: Path, steps: int, dof: int, n_terms: i
 
 
 def run_over_zenoh(
-    scenario: Scenario, out_dir: Path | None, opts: RunOptions, zenoh_ns: argparse.Namespace | None
+    scenario: Scenario,
+    out_dir: Path | None,
+    opts: RunOptions,
+    zenoh_ns: argparse.Namespace | None,
+    *,
+    emulator: SideLaunch = SideLaunch(),
+    controller: SideLaunch = SideLaunch(),
+    timeout_s: float = 600.0,
 ) -> dict[str, Any]:
-    """The lock-step counterpart of :func:`rabic_cli.runner.run_inprocess`."""
+    """The lock-step counterpart of :func:`rabic_cli.runner.run_inprocess`.
+
+    ``emulator``, ``controller`` and ``timeout_s`` as in :func:`run_lockstep_pair`.
+    """
     from rabic_cli.backends import make_backend
 
     params = scenario_params(scenario, opts)
@@ -157,7 +193,9 @@ def run_over_zenoh(
     steps = round(duration / meta.period_s)
     n_terms = params.n_terms if isinstance(params, RabicParams) else 1
     with tempfile.TemporaryDirectory(prefix="rabic-lockstep-") as tmp:
-        robot_log, ctrl_log, wall = run_lockstep_pair(scenario, steps, Path(tmp), opts, zenoh_ns)
+        robot_log, ctrl_log, wall = run_lockstep_pair(
+            scenario, steps, Path(tmp), opts, zenoh_ns, timeout_s, emulator=emulator, controller=controller
+        )
         log = merge_logs(robot_log, ctrl_log, steps, meta.dof, n_terms)
     metrics: dict[str, Any] = {
         "scenario": scenario.name,

@@ -27,6 +27,18 @@ def lock_memory() -> bool:
     return True
 
 
+def pin_process(cpus: set[int]) -> bool:
+    """Pin every thread of this process to ``cpus``."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+        for tid in tids:
+            os.sched_setaffinity(tid, cpus)
+    except OSError as exc:
+        log.warning("real time: cannot pin to CPUs %s (%s)", sorted(cpus), exc)
+        return False
+    return True
+
+
 def make_thread_realtime(priority: int = 80, cpus: set[int] | None = None) -> bool:
     """SCHED_FIFO at ``priority`` for the calling thread only (Zenoh's own threads keep
     the normal policy, so a busy loop cannot starve them), and pin it to ``cpus``."""
@@ -46,3 +58,29 @@ def make_thread_realtime(priority: int = 80, cpus: set[int] | None = None) -> bo
         )
         ok = False
     return ok
+
+
+def make_process_realtime(priority: int = 50) -> int:
+    """SCHED_FIFO at ``priority`` for every thread of this process, Zenoh's own included,
+    so a woken receive thread preempts ordinary processes at once instead of waiting for
+    the fair scheduler. No thread of ours busy-waits without yielding, so none starves the
+    others. Returns the number of threads changed (0 where not permitted, with a warning).
+    """
+    changed = 0
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            changed += 1
+        except (OSError, AttributeError) as exc:
+            if changed == 0:
+                log.warning(
+                    "real time: SCHED_FIFO refused (%s): needs root or CAP_SYS_NICE; running "
+                    "at normal priority",
+                    exc,
+                )
+                return 0
+    return changed

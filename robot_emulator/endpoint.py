@@ -2,19 +2,20 @@
 
 Publishes ``state`` and ``health``, receives ``command`` (checked: schema, dof, finite,
 lease, seq), serves ``meta`` and ``control``, and holds the robot's liveliness token.
-Deadline markers: the realtime loop arms a timer that puts a session-local marker on the
-command key at the deadline, so the loop can block in ``recv()`` (the fastest wake-up)
-and still return when the deadline passes.
+Commands are handled in the subscriber's callback, on Zenoh's receiving thread: the
+arrival time is taken there (no thread hand-off inside the measured round trip), the
+command is checked and put into a one-command slot, and the loop thread, waiting on an
+event with the deadline as timeout, takes it.
 """
 
 from __future__ import annotations
 
 import logging
-import struct
 import threading
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
 import zenoh
 
 from rabic_contract.codec import (
@@ -28,12 +29,13 @@ from rabic_contract.codec import (
 from rabic_contract.errors import DecodeError, RabicError
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import (
+    REJECT_FUTURE,
+    REJECT_LEASE,
     VERB_CLAIM,
     VERB_ESTOP,
     VERB_RECOVER,
     VERB_RELEASE,
     VERB_RESTART_SCENARIO,
-    CommandMsg,
     ControlMsg,
     ControlReply,
     HealthMsg,
@@ -46,9 +48,6 @@ from robot_emulator.lease import CommandLease
 
 log = logging.getLogger("rabic.robot")
 
-_MARKER = b"\x00"  # never a valid msgpack map: cannot collide with a command
-_STOP = b"\x01"
-_U64 = struct.Struct("<Q")
 
 ROBOT_VERBS = (VERB_ESTOP, VERB_RECOVER, VERB_CLAIM, VERB_RELEASE, VERB_RESTART_SCENARIO)
 
@@ -74,50 +73,6 @@ class ControlFlags:
         return out
 
 
-class DeadlineTimer:
-    """A thread that puts a deadline marker on the command key when an armed deadline passes."""
-
-    def __init__(self, publisher: zenoh.Publisher) -> None:
-        self._pub = publisher
-        self._event = threading.Event()
-        self._armed_seq = -1
-        self._deadline_ns = 0
-        self._stop = False
-        self._thread = threading.Thread(target=self._run, name="deadline-timer", daemon=True)
-        self._thread.start()
-
-    def arm(self, seq: int, deadline_ns: int) -> None:
-        """Fire a marker for state ``seq`` at ``deadline_ns`` (monotonic) unless disarmed."""
-        self._armed_seq = seq
-        self._deadline_ns = deadline_ns
-        self._event.set()
-
-    def disarm(self) -> None:
-        """The command arrived: no marker needed."""
-        self._armed_seq = -1
-
-    def _run(self) -> None:
-        while not self._stop:
-            self._event.wait()
-            self._event.clear()
-            seq, deadline = self._armed_seq, self._deadline_ns
-            if seq < 0:
-                continue
-            remaining = deadline - time.monotonic_ns()
-            if remaining > 60_000:
-                time.sleep((remaining - 50_000) * 1e-9)
-            while time.monotonic_ns() < deadline:
-                time.sleep(0)
-            if self._armed_seq == seq and not self._stop:
-                self._pub.put(_MARKER + _U64.pack(seq))
-
-    def close(self) -> None:
-        """Stop the thread."""
-        self._stop = True
-        self._event.set()
-        self._thread.join(timeout=1.0)
-
-
 class RobotEndpoint:
     """Zenoh publishers, subscribers and queryables of one robot."""
 
@@ -141,24 +96,35 @@ class RobotEndpoint:
             priority=zenoh.Priority.REAL_TIME,
         )
         self._health_pub = session.declare_publisher(k.health)
-        self._local_pub = session.declare_publisher(
-            k.command,
-            express=True,
-            priority=zenoh.Priority.REAL_TIME,
-            allowed_destination=zenoh.Locality.SESSION_LOCAL,
-        )
-        self._cmd_sub = session.declare_subscriber(k.command, zenoh.handlers.FifoChannel(4096))
+        n = meta.dof
+        self._lock = threading.Lock()
+        self._event = threading.Event()
+        self._newest = -1  # seq of the newest state published
+        self._open = False  # whether its command may still arrive
+        self._quiet = False  # safe stop / idle: commands are ignored, not counted
+        self._slot_seq = -1  # seq answered by the command in the slot
+        self._slot_tau = np.zeros(n)
+        self._slot_rx_ns = 0
+        self._stopped = False
+        self._cmd_sub = session.declare_subscriber(k.command, self._on_command)
         self._meta_q = session.declare_queryable(k.meta, self._on_meta)
         self._ctl_q = session.declare_queryable(k.control, self._on_control_query)
         self._ctl_sub = session.declare_subscriber(k.control, self._on_control_put)
         self._token = session.liveliness().declare_token(k.alive)
-        self.timer = DeadlineTimer(self._local_pub)
 
     # --- state and health -------------------------------------------------------------
     def publish_state(self, state: RobotState, seq: int) -> int:
-        """Publish ``state`` as message ``seq``; returns the send time [ns]."""
+        """Publish ``state`` as message ``seq`` and open its command window; returns the
+        send time [ns]."""
+        payload = self._encoder.encode(state, seq, time.monotonic_ns())
+        with self._lock:
+            if seq != self._newest:
+                self._newest = seq
+                self._open = True
+                self._quiet = False
+                self._event.clear()
         t_send = time.monotonic_ns()
-        self._state_pub.put(self._encoder.encode(state, seq, t_send))
+        self._state_pub.put(payload)
         return t_send
 
     def health(self, tick: int, mode: str) -> HealthMsg:
@@ -173,80 +139,88 @@ class RobotEndpoint:
         self._health_pub.put(encode_health(msg))
 
     # --- commands ---------------------------------------------------------------------
-    def _check(self, payload: bytes, seq: int, t_rx: int) -> CommandMsg | None:
-        """Validate a received command against state ``seq``; count and drop bad ones."""
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        """Check a command and fill the slot (runs on Zenoh's receiving thread)."""
+        t_rx = time.monotonic_ns()
         mon = self.monitor
         try:
-            cmd = decode_command(payload, self.meta.dof)
+            cmd = decode_command(sample.payload.to_bytes(), self.meta.dof)
         except DecodeError as exc:
             mon.rejected.add(exc)
             self._rlog.warning(exc.reason, "rejected command: %s", exc)
-            return None
+            return
         if not self.lease.accepts(cmd.controller_id, t_rx):
-            mon.rejected.add("lease")
+            mon.rejected.add(REJECT_LEASE)
             self._rlog.warning(
                 "lease",
                 "rejected command from %r: the lease is held by %r",
                 cmd.controller_id,
                 self.lease.holder or "nobody (claim it on the control key)",
             )
-            return None
-        if cmd.state_seq < seq:
-            mon.stale += 1
-            return None
-        if cmd.state_seq > seq:
-            mon.rejected.add("range")
-            self._rlog.warning("future", "rejected command for state %d (now %d)", cmd.state_seq, seq)
-            return None
-        return cmd
+            return
+        with self._lock:
+            if self._quiet:
+                return
+            newest = self._newest
+            if cmd.state_seq > newest:
+                mon.rejected.add(REJECT_FUTURE)
+                self._rlog.warning(
+                    "future", "rejected command for state %d (newest %d)", cmd.state_seq, newest
+                )
+                return
+            if cmd.state_seq < newest or not self._open or self._slot_seq == newest:
+                mon.stale += 1  # older state, too late, or a duplicate: never applied
+                return
+            self._slot_tau[:] = cmd.tau_Nm
+            self._slot_seq = newest
+            self._slot_rx_ns = t_rx
+        self._event.set()
 
-    def wait_command(self, seq: int) -> tuple[CommandMsg, int] | None:
-        """Block until the command answering state ``seq`` arrives (returns it and its
-        receive time [ns]) or its deadline marker does (returns None).
+    def wait_command(self, seq: int, deadline_ns: int | None) -> tuple[np.ndarray, int] | None:
+        """Wait for the command answering state ``seq`` until ``deadline_ns`` (monotonic;
+        None: no deadline). Returns (torque (slot buffer, copy to keep), arrival time [ns])
+        or None when the deadline passed (the window closes: a later command is stale).
 
         Raises:
             Stopped: :meth:`stop` was called.
         """
-        sub = self._cmd_sub
+        ev = self._event
         while True:
-            payload = sub.recv().payload.to_bytes()
-            t_rx = time.monotonic_ns()
-            head = payload[:1]
-            if head == _MARKER:
-                if _U64.unpack_from(payload, 1)[0] >= seq:
-                    return None
-                continue
-            if head == _STOP:
-                raise Stopped("stop requested")
-            cmd = self._check(payload, seq, t_rx)
-            if cmd is not None:
-                return cmd, t_rx
+            with self._lock:
+                if self._slot_seq == seq:
+                    return self._slot_tau, self._slot_rx_ns
+                if self._stopped:
+                    raise Stopped("stop requested")
+                timeout = None
+                if deadline_ns is not None:
+                    timeout = (deadline_ns - time.monotonic_ns()) * 1e-9
+                    if timeout <= 0:
+                        if seq == self._newest:
+                            self._open = False
+                        return None
+                ev.clear()
+            ev.wait(timeout)
 
-    def poll_command(self, seq: int) -> tuple[CommandMsg, int] | None:
+    def poll_command(self, seq: int) -> tuple[np.ndarray, int] | None:
         """Non-blocking: the command answering state ``seq`` if it has arrived."""
-        sub = self._cmd_sub
-        found: tuple[CommandMsg, int] | None = None
-        while True:
-            sample = sub.try_recv()
-            if sample is None:
-                return found
-            payload = sample.payload.to_bytes()
-            if payload[:1] in (_MARKER, _STOP):
-                continue
-            t_rx = time.monotonic_ns()
-            cmd = self._check(payload, seq, t_rx)
-            if cmd is not None:
-                found = (cmd, t_rx)
+        with self._lock:
+            if self._slot_seq == seq:
+                return self._slot_tau, self._slot_rx_ns
+        return None
 
-    def drain(self) -> None:
-        """Drop queued commands (safe stop: nothing is applied)."""
-        sub = self._cmd_sub
-        while sub.try_recv() is not None:
-            pass
+    def close_window(self, seq: int, *, quiet: bool = False) -> None:
+        """No command for state ``seq`` is accepted from now on. ``quiet``: commands are
+        ignored without being counted (safe stop, or nobody holds the lease)."""
+        with self._lock:
+            if seq == self._newest:
+                self._open = False
+                self._quiet = quiet
 
     def stop(self) -> None:
         """Wake a blocked :meth:`wait_command` with :class:`Stopped`."""
-        self._local_pub.put(_STOP)
+        with self._lock:
+            self._stopped = True
+        self._event.set()
 
     # --- meta and control -------------------------------------------------------------
     def _on_meta(self, query: zenoh.Query) -> None:
@@ -316,8 +290,7 @@ class RobotEndpoint:
 
     def close(self) -> None:
         """Undeclare everything (the session stays open; its owner closes it)."""
-        self.timer.close()
         for entity in (self._ctl_sub, self._ctl_q, self._meta_q, self._cmd_sub, self._token):
             entity.undeclare()
-        for pub in (self._local_pub, self._health_pub, self._state_pub):
+        for pub in (self._health_pub, self._state_pub):
             pub.undeclare()

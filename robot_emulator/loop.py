@@ -32,7 +32,7 @@ from rabic_contract.robot import (
     RobotBackend,
     RobotState,
 )
-from rabic_contract.rt import lock_memory, make_thread_realtime
+from rabic_contract.rt import lock_memory, make_process_realtime, pin_process
 from robot_emulator.endpoint import RobotEndpoint, Stopped
 
 log = logging.getLogger("rabic.robot")
@@ -92,6 +92,7 @@ class RobotLoop:
         self.stopped = False
         self.last_health: HealthMsg | None = None
         self.handled = 0
+        self.driven = False  # the lease holder has sent its first valid command
         self.overruns = 0
         self.skipped_ticks = 0
         self._rlog = RateLimitedLog(log, period_s=5.0)
@@ -105,7 +106,7 @@ class RobotLoop:
             return MODE_ESTOP
         if self.endpoint.monitor.reflex:
             return MODE_REFLEX
-        return MODE_MOVE if self.endpoint.lease.holder else MODE_IDLE
+        return MODE_MOVE if self.driven and self.endpoint.lease.holder else MODE_IDLE
 
     def stop(self) -> None:
         """Ask the loop to end (from another thread or a signal handler)."""
@@ -142,21 +143,24 @@ class RobotLoop:
         """
         ep, mon = self.endpoint, self.endpoint.monitor
         while True:
-            ep.timer.arm(seq, deadline_ns if self.cfg.realtime else time.monotonic_ns() + 100_000_000)
+            limit = deadline_ns if self.cfg.realtime else time.monotonic_ns() + 100_000_000
             try:
-                got = ep.wait_command(seq)
+                got = ep.wait_command(seq, limit)
             except Stopped:
                 return None
             if got is not None:
-                ep.timer.disarm()
-                cmd, t_rx = got
-                mon.hit(t_rx - t_send)
-                self._last_tau[:] = cmd.tau_Nm
+                tau, t_rx = got
+                if self.driven:
+                    mon.hit(t_rx - t_send)
+                self.driven = True
+                self._last_tau[:] = tau
                 self.handled += 1
                 return True
             if self.cfg.realtime:
                 break
             t_send = ep.publish_state(state, seq)
+        if not self.driven:
+            return False  # idle: the holder has not started yet, nothing is counted
         if mon.miss(state.tick):
             log.error(
                 "reflex: %d consecutive missed commands at tick %d "
@@ -174,8 +178,16 @@ class RobotLoop:
         realtime = cfg.realtime
         lower_timer_slack()
         if cfg.rt:
-            make_thread_realtime(80, set(cfg.rt_cpus) or None)
-            lock_memory()
+            if cfg.rt_cpus:
+                pin_process(set(cfg.rt_cpus))
+            n = make_process_realtime()
+            locked = lock_memory()
+            log.info(
+                "real time: SCHED_FIFO on %d threads, memory locked: %s, CPUs %s",
+                n,
+                locked,
+                sorted(cfg.rt_cpus) or "any",
+            )
         old_switch = sys.getswitchinterval()
         sys.setswitchinterval(1e-4)  # the command thread must not wait 5 ms for the GIL
         state = backend.state()
@@ -195,9 +207,9 @@ class RobotLoop:
                 mode = state.mode
                 tau: np.ndarray | None = None
                 if mode in (MODE_ESTOP, MODE_REFLEX):
-                    ep.drain()  # safe stop: nothing is applied, nothing counted
-                elif mode == MODE_IDLE and realtime:
-                    ep.drain()  # nobody drives: hold under gravity compensation
+                    ep.close_window(seq, quiet=True)  # safe stop: nothing is applied, nothing counted
+                elif mode == MODE_IDLE and realtime and not ep.lease.holder:
+                    ep.close_window(seq, quiet=True)  # nobody drives: hold under gravity compensation
                     tau = self._zero
                 else:
                     got = self._wait(seq, state, t_send, t_next + period - cfg.margin_ns)
@@ -216,6 +228,8 @@ class RobotLoop:
                         self.overruns += 1
                         self.skipped_ticks += skipped
                         self._rlog.warning("overrun", "robot loop %d ticks behind: skipped", skipped)
+                if not ep.lease.holder:
+                    self.driven = False
                 if seq % cfg.health_every == 0:
                     if ep.lease.expire(time.monotonic_ns()):
                         log.warning("lease lapsed: no command for %.1f s", ep.lease.timeout_ns * 1e-9)

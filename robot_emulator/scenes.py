@@ -27,6 +27,7 @@ BASE_BODY = "wmm_base"
 BASE_JOINT = "wmm_base_free"
 WHEEL_JOINTS = ("wheel_right", "wheel_left")
 WHEEL_ACTUATORS = ("wheel_right_motor", "wheel_left_motor")
+CASTER_KINDS = ("sphere", "fixed_wheel")  # WMMSceneParams.caster_kind
 
 _Vec2 = tuple[float, float]
 _Vec3 = tuple[float, float, float]
@@ -240,8 +241,28 @@ class WMMSceneParams:
             (e.g. a 1e-4 kg m^2 rotor through a 30:1 gear). Without it a slipping wheel has
             only its own 0.01 kg m^2, and the paper's wheel kd = 24 is unstable at 1 ms
             (kd Δt / I > 2, RABIC_NOTES.md): the wheel chatters between its torque limits.
-        caster_radius_m: frictionless caster sphere radius [m].
-        caster_x_m: caster x offsets (±) [m].
+        caster_kind: what stands at the caster positions (validated, one of
+            ``CASTER_KINDS``). ``"sphere"``: frictionless spheres (condim 1), which leave
+            the base free to slide sideways and to yaw about any point. ``"fixed_wheel"``
+            (default): passive fixed-direction wheels, cylinders on unactuated hinges
+            ``wmm_caster_<corner>_roll`` about the base's +y axis, as on common skid-steer
+            style platforms. They roll freely forward/backward but resist lateral slip with
+            friction ``caster_friction``, so yawing the base needs their lateral scrub. With
+            spheres the arm's push (reaction −x about 0.45 m to the base's right, i.e. a
+            yaw moment) pivots the base about the blocked right wheel at ~20°/s while the
+            left wheel keeps tracking its angle, link 7 swings off the box and a PD robot no
+            longer presses a 20 kg box. The rolling hinges are passive: they are not among
+            the 9 commanded joints, and their floor contacts (like the drive wheels') do not
+            enter ``tau_ext``.
+        caster_radius_m: caster sphere / passive wheel radius [m].
+        caster_width_m: passive wheel width [m] (``"fixed_wheel"`` only).
+        caster_mass_kg: passive wheel mass [kg] (``"fixed_wheel"`` only).
+        caster_friction: passive wheel–floor sliding friction (``"fixed_wheel"`` only;
+            resists lateral slip).
+        caster_x_m: caster x offsets (±) [m]. 0.35 m (base 0.8 m long) rather than 0.25 m:
+            the arm's push (~300 N at ~0.8 m height) tips the base back onto its rear
+            casters and unloads the drive wheels by ``F h / caster_x_m``; with 0.25 m they
+            slip and PD shoves the 20 kg box only 8 mm (A.3 needs > 10 mm).
         caster_y_m: caster y offsets (±) [m]: four casters at the base corners
             ``(±caster_x_m, ±caster_y_m)``; 0 gives the two centre-line casters
             ``(±caster_x_m, 0)``. Two casters and two wheels make a diamond support whose
@@ -269,7 +290,7 @@ class WMMSceneParams:
     """
 
     no_obstacle: bool = False
-    base_size_m: _Vec3 = (0.6, 0.5, 0.3)
+    base_size_m: _Vec3 = (0.8, 0.5, 0.3)
     base_mass_kg: float = 80.0
     base_top_z_m: float = 0.40
     base_xy_m: _Vec2 = (0.0, 0.0)
@@ -279,8 +300,12 @@ class WMMSceneParams:
     half_track_m: float = 0.25
     wheel_friction: float = 1.0
     wheel_armature_kg_m2: float = 0.1
+    caster_kind: str = "fixed_wheel"
     caster_radius_m: float = 0.03
-    caster_x_m: float = 0.25
+    caster_width_m: float = 0.03
+    caster_mass_kg: float = 0.3
+    caster_friction: float = 1.0
+    caster_x_m: float = 0.35
     caster_y_m: float = 0.20
     caster_solref: _Vec2 = (0.1, 1.0)
     arm_yaw_rad: float = math.pi
@@ -313,6 +338,8 @@ class WMMSceneParams:
             "wheel_armature_kg_m2",
             "half_track_m",
             "caster_radius_m",
+            "caster_width_m",
+            "caster_mass_kg",
             "caster_x_m",
             "table_top_z_m",
             "yellow_box_mass_kg",
@@ -324,7 +351,9 @@ class WMMSceneParams:
         for name in ("base_xy_m", "table_xy_m", "yellow_box_xy_m", "red_box_xy_m"):
             _check_finite(name, getattr(self, name))
         _check_finite("arm_yaw_rad", (self.arm_yaw_rad,))
-        for name in ("wheel_friction", "red_box_friction"):
+        if self.caster_kind not in CASTER_KINDS:
+            raise ParameterError("caster_kind", f"got {self.caster_kind!r}", f"one of {CASTER_KINDS}")
+        for name in ("wheel_friction", "red_box_friction", "caster_friction"):
             mu = getattr(self, name)
             if not (math.isfinite(mu) and 0.0 <= mu <= 5.0):
                 raise ParameterError(name, f"got {mu!r}", "0 <= μ <= 5")
@@ -367,7 +396,8 @@ def wmm_scene_xml(params: WMMSceneParams | None = None, *, no_obstacle: bool | N
 
     Returns:
         MJCF text: floor ``floor``; base body ``wmm_base`` (free joint ``wmm_base_free``)
-        carrying wheels (hinges ``wheel_right``/``wheel_left``), casters and the FR3; unless
+        carrying wheels (hinges ``wheel_right``/``wheel_left``), casters (spheres, or passive
+        wheels on hinges ``wmm_caster_<corner>_roll`` after the arm) and the FR3; unless
         ``no_obstacle``: table, yellow box geom ``support`` (welded) and red box body
         ``obstacle`` (free).
     """
@@ -389,13 +419,14 @@ def wmm_scene_xml(params: WMMSceneParams | None = None, *, no_obstacle: bool | N
         f'<geom name="wmm_base_box" type="box" pos="0 0 {base_com_z:.10g}" '
         f'size="{bx / 2:.10g} {by / 2:.10g} {bz / 2:.10g}" {robot_geom} rgba="0.3 0.3 0.35 1"/>'
     )
-    for tag, cx, cy in _caster_layout(p):
-        parts.append(
-            f'<geom name="wmm_caster_{tag}" type="sphere" size="{p.caster_radius_m:.10g}" '
-            f'pos="{cx:.10g} {cy:.10g} {caster_z:.10g}" condim="1" friction="0 0 0" '
-            f'priority="2" solref="{_f(p.caster_solref)}" '
-            f'{robot_geom} rgba="0.1 0.1 0.1 1"/>'
-        )
+    if p.caster_kind == "sphere":
+        for tag, cx, cy in _caster_layout(p):
+            parts.append(
+                f'<geom name="wmm_caster_{tag}" type="sphere" size="{p.caster_radius_m:.10g}" '
+                f'pos="{cx:.10g} {cy:.10g} {caster_z:.10g}" condim="1" friction="0 0 0" '
+                f'priority="2" solref="{_f(p.caster_solref)}" '
+                f'{robot_geom} rgba="0.1 0.1 0.1 1"/>'
+            )
     for joint, y in ((WHEEL_JOINTS[0], -p.half_track_m), (WHEEL_JOINTS[1], p.half_track_m)):
         parts.append(
             f'<body name="{joint}_link" pos="0 {y:.10g} 0">'
@@ -407,6 +438,19 @@ def wmm_scene_xml(params: WMMSceneParams | None = None, *, no_obstacle: bool | N
             'rgba="0.1 0.1 0.1 1"/></body>'
         )
     parts.append(arm.body)
+    if p.caster_kind == "fixed_wheel":
+        # after the arm: the commanded joints keep their contiguous qpos/qvel addresses
+        cw2 = p.caster_width_m / 2
+        for tag, cx, cy in _caster_layout(p):
+            parts.append(
+                f'<body name="wmm_caster_{tag}_link" pos="{cx:.10g} {cy:.10g} {caster_z:.10g}">'
+                f'<joint name="{caster_joint(tag)}" type="hinge" axis="0 1 0" damping="0.001"/>'
+                f'<geom name="wmm_caster_{tag}" type="cylinder" '
+                f'fromto="0 {-cw2:.10g} 0 0 {cw2:.10g} 0" size="{p.caster_radius_m:.10g}" '
+                f'mass="{p.caster_mass_kg:.10g}" condim="3" '
+                f'friction="{p.caster_friction:.10g} 0.005 0.0001" priority="2" '
+                f'solref="{_f(p.caster_solref)}" {robot_geom} rgba="0.1 0.1 0.1 1"/></body>'
+            )
     parts.append("</body>")
     if not skip:
         parts.append(_table_xml(p))
@@ -416,6 +460,18 @@ def wmm_scene_xml(params: WMMSceneParams | None = None, *, no_obstacle: bool | N
     )
     parts.append(f"</worldbody><actuator>{wheel_act}{arm.actuators}</actuator></mujoco>")
     return "".join(parts)
+
+
+def caster_joint(tag: str) -> str:
+    """Name of the passive rolling hinge of the fixed caster wheel at corner ``tag``."""
+    return f"wmm_caster_{tag}_roll"
+
+
+def caster_joints(p: WMMSceneParams) -> list[tuple[str, float, float]]:
+    """(hinge name, x, y) of the passive caster wheels in the base frame; [] for spheres."""
+    if p.caster_kind != "fixed_wheel":
+        return []
+    return [(caster_joint(tag), x, y) for tag, x, y in _caster_layout(p)]
 
 
 def _caster_layout(p: WMMSceneParams) -> list[tuple[str, float, float]]:

@@ -11,6 +11,11 @@ and by virtual work a base wrench (force ``F``, yaw moment ``Mz`` about the axle
 maps to wheel torques ``τR,L = (r/2)(heading · F) ± (r/2b) Mz``. The external wheel torque
 is that map applied to the environment's wrench on the base (plus any direct generalized
 force on the wheel hinges), negated: robot-on-environment positive, as for the arm.
+
+The passive caster wheels (``WMMSceneParams.caster_kind = "fixed_wheel"``) are unactuated
+hinges that exist only in the model: they are not commanded joints, come after the arm in
+the model (the commanded joints keep their addresses), and their floor contacts, like the
+drive wheels', are excluded from ``tau_ext``.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from robot_emulator.scenes import (
     WHEEL_ACTUATORS,
     WHEEL_JOINTS,
     WMMSceneParams,
+    caster_joints,
     wmm_scene_xml,
 )
 
@@ -118,6 +124,11 @@ class WMMEmulator(MujocoRobot):
         self._base_vadr = int(m.jnt_dofadr[jid])
         self._base_body = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY))
         self._base_xmat = self._d.xmat[self._base_body]
+        # passive caster wheels (not commanded): dof address and position in the base frame
+        self._casters = [
+            (int(m.jnt_dofadr[int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name))]), x, y)
+            for name, x, y in caster_joints(self.scene_params)
+        ]
 
     def _place_initial(self, q: FloatArray, dq: FloatArray) -> None:
         """Joints as given; the base at its scene pose, moving as its wheels roll."""
@@ -128,6 +139,9 @@ class WMMEmulator(MujocoRobot):
         speed = 0.5 * self._r * (dq[0] + dq[1])
         yaw_rate = 0.5 * self._r / self._b * (dq[0] - dq[1])
         d.qvel[v : v + 6] = (speed, 0.0, 0.0, 0.0, 0.0, yaw_rate)
+        r_caster = self.scene_params.caster_radius_m
+        for adr, _, y in self._casters:  # passive wheels roll with the base, no slip
+            d.qvel[adr] = (speed - yaw_rate * y) / r_caster
 
     def _map_external(self, qfrc_env: FloatArray, out: FloatArray) -> None:
         """Arm joints directly; wheels via the differential-drive Jacobian transpose."""

@@ -56,6 +56,9 @@ def test_fr3_params_validated(kwargs: dict[str, object]) -> None:
         {"table_xy_m": (float("inf"), 0.0)},
         {"caster_y_m": 0.3},
         {"caster_solref": (0.0, 1.0)},
+        {"caster_kind": "omni"},
+        {"caster_friction": -0.1},
+        {"caster_width_m": 0.0},
         {"red_box_solref": (0.02, -1.0)},
     ],
 )
@@ -102,11 +105,23 @@ def test_wmm_wheels_and_casters() -> None:
         "wmm_caster_rear_right",
         "wmm_caster_rear_left",
     ):
+        # default: passive fixed-direction wheels rolling about the base's +y axis
         g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
         assert g >= 0
-        assert m.geom_condim[g] == 1
+        assert m.geom_condim[g] == 3
+        assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name + "_roll")
+        assert m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
+        np.testing.assert_allclose(m.jnt_axis[j], [0, 1, 0])
+        assert m.geom_bodyid[g] == m.jnt_bodyid[j]
         floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-        assert m.geom_priority[g] > m.geom_priority[floor]  # its condim 1 wins
+        assert m.geom_priority[g] > m.geom_priority[floor]  # its friction wins
+    assert m.nu == 9  # the passive hinges have no actuator
+    ms = mujoco.MjModel.from_xml_string(wmm_scene_xml(WMMSceneParams(caster_kind="sphere")))
+    g = mujoco.mj_name2id(ms, mujoco.mjtObj.mjOBJ_GEOM, "wmm_caster_front_right")
+    assert ms.geom_condim[g] == 1
+    assert ms.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
+    assert ms.njnt == m.njnt - 4
     red = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "obstacle_geom")
     assert m.geom_friction[red][0] == pytest.approx(0.9)
     assert m.geom_priority[red] > 0
@@ -120,6 +135,7 @@ def test_wmm_wheels_and_casters() -> None:
     m2 = mujoco.MjModel.from_xml_string(wmm_scene_xml(WMMSceneParams(caster_y_m=0.0)))
     for name in ("wmm_caster_front", "wmm_caster_rear"):
         assert mujoco.mj_name2id(m2, mujoco.mjtObj.mjOBJ_GEOM, name) >= 0
+        assert mujoco.mj_name2id(m2, mujoco.mjtObj.mjOBJ_JOINT, name + "_roll") >= 0
 
 
 def test_wmm_trajectory_hits_red_box_with_link7_near_1p15s() -> None:

@@ -22,6 +22,12 @@ def free_wmm() -> WMMEmulator:
     return WMMEmulator(no_obstacle=True)
 
 
+@pytest.fixture(scope="module")
+def free_wmm_spheres() -> WMMEmulator:
+    """Frictionless sphere casters: the base turns in place with a few Nm."""
+    return WMMEmulator(WMMSceneParams(caster_kind="sphere"), no_obstacle=True)
+
+
 def test_meta_and_joint_order() -> None:
     robot = WMMEmulator(wheel_tau_max_Nm=30.0)
     meta = robot.meta
@@ -81,17 +87,25 @@ def test_equal_wheel_angles_drive_straight(free_wmm: WMMEmulator) -> None:
     assert st.contact_force_N == 0.0
 
 
-def test_right_wheel_forward_turns_left(free_wmm: WMMEmulator) -> None:
-    free_wmm.reset()
+def test_right_wheel_forward_turns_left(free_wmm_spheres: WMMEmulator, free_wmm: WMMEmulator) -> None:
+    free_wmm_spheres.reset()
     tau = np.zeros(9)
     # the drive wheels carry most of the weight (sprung casters): turning in place must
     # overcome the scrub of the 5 cm wide wheels, ~4 Nm per wheel
     tau[:2] = (12.0, -12.0)
     for _ in range(500):
-        free_wmm.step(tau)
-    obs = free_wmm.scene_observation()
+        free_wmm_spheres.step(tau)
+    obs = free_wmm_spheres.scene_observation()
     assert obs["base_yaw_rad"] > 0.05
     assert abs(obs["base_pos_m"][0]) < 0.02
+    # the default passive fixed-direction caster wheels resist yaw (they must scrub
+    # sideways): the same torques barely turn the base
+    free_wmm.reset()
+    for _ in range(500):
+        free_wmm.step(tau)
+    obs_fixed = free_wmm.scene_observation()
+    assert 0.0 <= obs_fixed["base_yaw_rad"] < 0.1 * obs["base_yaw_rad"]
+    assert abs(obs_fixed["base_pos_m"][0]) < 0.02
 
 
 def test_reset_moves_the_base_with_its_wheels(free_wmm: WMMEmulator) -> None:
@@ -134,7 +148,10 @@ def test_wheel_tau_ext_positive_when_base_pushes_obstacle() -> None:
     # robot-on-environment positive: pushing forward with the wheels -> τext_wheels > 0
     # stalled against it, each wheel's push balances its 8 Nm command (wheel damping is
     # negligible at rest), so the estimate should read about 8 Nm per wheel
-    np.testing.assert_allclose(ext[-200:, :2].mean(axis=0), [8.0, 8.0], rtol=0.05)
+    # (the passive caster wheels' lateral friction can hold a small yaw moment, so the two
+    # table legs may carry slightly unequal shares: the sum is what must balance)
+    np.testing.assert_allclose(ext[-200:, :2].mean(axis=0).sum(), 16.0, rtol=0.03)
+    np.testing.assert_allclose(ext[-200:, :2].mean(axis=0), [8.0, 8.0], rtol=0.12)
     # centred obstacle: no yaw moment to speak of
     assert abs(ext[-200:, 0].mean() - ext[-200:, 1].mean()) < 0.2 * ext[-200:, 0].mean()
     # a contact on the base gives the arm joints no generalized force
@@ -144,21 +161,23 @@ def test_wheel_tau_ext_positive_when_base_pushes_obstacle() -> None:
 def test_wheel_tau_ext_yaw_sign_with_obstacle_on_the_right() -> None:
     contact = _drive_into_table((0.7, -0.35), (0.5, 0.3, 0.04))
     assert len(contact) > 50
-    ext = np.array([s.tau_ext_Nm for s in contact[:100]])
+    # stalled (the fixed caster wheels keep the base from yawing away; the first contact
+    # samples are the impact transient on the 0.8 m base's corner)
+    ext = np.array([s.tau_ext_Nm for s in contact[-200:]])
     # the blocked right wheel feels more of the push than the left one
     assert ext[:, 0].mean() > 0.5
     assert ext[:, 0].mean() > ext[:, 1].mean() + 0.5
 
 
-def test_pose_ee_is_in_the_arm_base_frame(free_wmm: WMMEmulator) -> None:
+def test_pose_ee_is_in_the_arm_base_frame(free_wmm_spheres: WMMEmulator) -> None:
     q0 = np.array(WMM_NOMINAL_Q_rad)
     q0[2] = 0.4
-    st = free_wmm.reset(q0)
+    st = free_wmm_spheres.reset(q0)
     tau = np.zeros(9)
     tau[:2] = (14.0, -8.0)
     for _ in range(600):
-        st = free_wmm.step(tau)
-    assert abs(free_wmm.scene_observation()["base_yaw_rad"]) > 0.01
+        st = free_wmm_spheres.step(tau)
+    assert abs(free_wmm_spheres.scene_observation()["base_yaw_rad"]) > 0.01
     m = mujoco.MjModel.from_xml_string(fr3_model.fixed_base_model_xml())
     d = mujoco.MjData(m)
     d.qpos[:] = st.q_rad[2:]
@@ -199,3 +218,22 @@ def test_brake_stops_the_robot(free_wmm: WMMEmulator) -> None:
         st = free_wmm.brake()
     assert np.max(np.abs(st.dq_rad_per_s)) < 0.02
     assert abs(free_wmm.data.qvel[0]) < 0.005
+
+
+def test_passive_caster_wheels_are_not_commanded() -> None:
+    be = WMMEmulator(WMMSceneParams(no_obstacle=True))
+    m = be.model
+    assert be.meta.joint_names[:2] == ("wheel_right", "wheel_left")
+    assert len(be.meta.joint_names) == 9 and m.nu == 9
+    roll = [m.joint(j).name for j in range(m.njnt) if m.joint(j).name.endswith("_roll")]
+    assert len(roll) == 4 and not set(roll) & set(be.meta.joint_names)
+    # the commanded joints come first (after the free joint), the passive hinges last
+    arm_last = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "fr3_joint7")
+    for name in roll:
+        assert m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] > m.jnt_dofadr[arm_last]
+    dq0 = np.zeros(9)
+    dq0[:2] = (2.0, 2.0)
+    be.reset(dq0=dq0)
+    for name in roll:  # they start rolling with the base (0.2 m/s on 3 cm wheels)
+        adr = m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)]
+        assert be.data.qvel[adr] == pytest.approx(0.2 / 0.03)

@@ -1,0 +1,185 @@
+"""The Zenoh HIL runtime with real processes: emulator and controller at 1 kHz.
+
+Bounds are generous (the machine is a noisy 2-core VM): the tests check behaviour
+(sequence matching, miss counting, reflex, recovery, restarts, clean exits), not speed.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from rabic_cli.runner import RunOptions, run_inprocess
+from rabic_cli.scenarios import get_scenario
+from rabic_cli.zenoh_run import run_over_zenoh
+from rabic_contract.codec import decode_command, decode_health, decode_state, encode_control, encode_meta
+from rabic_contract.keys import RobotKeys
+from rabic_contract.messages import (
+    REFLEX_COMMUNICATION,
+    VERB_RECOVER,
+    ControlMsg,
+    MetaMsg,
+)
+from rabic_contract.robot import MODE_MOVE, MODE_REFLEX, RobotMeta
+from tests.integration.conftest import Collector, Proc, wait_for
+
+pytestmark = pytest.mark.integration
+
+KEYS = RobotKeys.for_robot("fr3")
+
+
+def _observe(session: zenoh.Session, dof: int = 7) -> tuple[Collector, Collector, Collector, list[object]]:
+    states = Collector(lambda b: decode_state(b, dof))
+    commands = Collector(lambda b: decode_command(b, dof))
+    health = Collector(decode_health)
+    subs = [
+        session.declare_subscriber(KEYS.state, states),
+        session.declare_subscriber(KEYS.command, commands),
+        session.declare_subscriber(KEYS.health, health),
+    ]
+    return states, commands, health, subs
+
+
+def _start_pair(spawn: object, hub: str, *extra: str) -> tuple[Proc, Proc]:
+    emu = spawn("emulator", "emulator", "--model", "fr3", "--hub", hub)  # type: ignore[operator]
+    ctl = spawn("controller", "controller", "--robot", "fr3", "--hub", hub, *extra)  # type: ignore[operator]
+    return emu, ctl
+
+
+def _send(session: zenoh.Session, verb: str) -> None:
+    msg = ControlMsg(sender_id="test-operator", seq=1, t_send_ns=time.monotonic_ns(), verb=verb)
+    list(session.get(KEYS.control, payload=encode_control(msg), timeout=2.0))
+
+
+def test_states_and_commands_flow_with_matching_seqs(spawn, hub, zsession) -> None:
+    states, commands, health, _subs = _observe(zsession)
+    _start_pair(spawn, hub)
+    wait_for(lambda: len(commands.snapshot()) > 1500, 30.0, "1500 commands")
+    st = {m.seq: m for m in states.snapshot()}
+    cmds = commands.snapshot()
+    answered = [c for c in cmds if c.state_seq in st]
+    assert len(answered) > 0.9 * len(cmds), "commands must answer states that were published"
+    # each command answers a state the controller saw; seqs increase
+    seqs = [c.state_seq for c in cmds]
+    assert all(b > a for a, b in itertools.pairwise(seqs))
+    # the robot counts the cycles and its success rate stays high in steady state
+    h = wait_for(
+        lambda: health.last() if health.last() and health.last().cycles > 1000 else None, 10.0, "health"
+    )
+    assert h.lease_holder == "rabic@fr3"
+    assert h.misses < 0.2 * h.cycles
+    moving = [m for m in states.snapshot() if m.state.mode == MODE_MOVE]
+    assert moving, "the robot is driven"
+    assert all(np.all(np.isfinite(m.state.q_rad)) for m in moving)
+
+
+def test_paused_controller_trips_reflex_and_recover_resumes(spawn, hub, zsession) -> None:
+    states, commands, health, _subs = _observe(zsession)
+    _emu, ctl = _start_pair(spawn, hub)
+    wait_for(lambda: len(commands.snapshot()) > 500, 30.0, "commands")
+    ctl.signal(signal.SIGSTOP)
+    try:
+        h = wait_for(
+            lambda: health.last() if health.last() and health.last().reflex else None, 10.0, "reflex"
+        )
+        assert h.reflex_reason == REFLEX_COMMUNICATION
+        h2 = wait_for(
+            lambda: health.last() if health.last().consecutive_misses_max >= 20 else None, 5.0, "20 misses"
+        )
+        assert h2.misses >= 20
+        wait_for(lambda: states.last().state.mode == MODE_REFLEX, 5.0, "state in reflex")
+        # in the safe stop the arm comes to rest and every value stays finite
+        q_before = states.last().state.q_rad.copy()
+        wait_for(
+            lambda: np.max(np.abs(states.last().state.dq_rad_per_s)) < 0.05,
+            10.0,
+            "robot at rest in safe stop",
+        )
+        assert np.all(np.isfinite(states.last().state.tau_cmd_Nm)) and np.all(np.isfinite(q_before))
+    finally:
+        ctl.signal(signal.SIGCONT)
+    # reflex is held until an explicit recover, even with the controller back
+    n = len(commands.snapshot())
+    wait_for(lambda: len(commands.snapshot()) > n + 200, 10.0, "controller answering again")
+    assert states.last().state.mode == MODE_REFLEX
+    _send(zsession, VERB_RECOVER)
+    wait_for(lambda: states.last().state.mode == MODE_MOVE, 5.0, "move after recover")
+    cycles = health.last().cycles
+    wait_for(lambda: health.last().cycles > cycles + 500, 10.0, "cycles after recover")
+    assert not health.last().reflex
+
+
+def test_restart_on_moving_robot_has_no_torque_jump(spawn, hub, zsession) -> None:
+    states, commands, _health, _subs = _observe(zsession)
+    emu, ctl = _start_pair(spawn, hub)
+    wait_for(lambda: len(commands.snapshot()) > 3000, 40.0, "3 s of control")  # joint 1 is moving
+    emu.signal(signal.SIGSTOP)  # freeze the robot mid-motion: the controller sees it go stale
+    time.sleep(0.15)  # the freeze itself (not a wait for an event)
+    emu.signal(signal.SIGCONT)
+    ctl.wait_output("stale", 5.0)
+    ctl.wait_output("restarting rabic on the moving robot", 5.0)
+    wait_for(lambda: len(commands.snapshot()) > 4000, 20.0, "control after the restart")
+    by_seq = {m.seq: m.state for m in states.snapshot()}
+    cmds = [c for c in commands.snapshot() if c.state_seq in by_seq]
+    speeds = [np.max(np.abs(by_seq[c.state_seq].dq_rad_per_s)) for c in cmds]
+    assert max(speeds) > 0.05, "the robot was moving"
+    # every command is within the rate limit (1000 Nm/s = 1 Nm per 1 ms) of the torque the
+    # robot applied in the state it answers: also across the restart
+    jumps = [np.max(np.abs(c.tau_Nm - by_seq[c.state_seq].tau_cmd_Nm)) for c in cmds]
+    assert max(jumps) <= 1.0 + 1e-9, f"torque jump {max(jumps):.3f} Nm"
+
+
+def test_lockstep_over_zenoh_equals_inprocess(tmp_path: Path) -> None:
+    scenario = get_scenario("D")
+    opts = RunOptions(duration_s=0.5, write_outputs=False)
+    a = run_inprocess(scenario, None, opts)
+    b = run_over_zenoh(scenario, tmp_path, opts, None)
+    for key in ("wall_s", "realtime_factor", "transport"):
+        a.pop(key)
+        b.pop(key)
+    assert a == b
+    saved = json.loads((tmp_path / "D" / "metrics.json").read_text())
+    assert saved["transport"] == "zenoh" and saved["steps"] == 500
+
+
+def test_dof_mismatch_is_refused(spawn, hub) -> None:
+    spawn("emulator", "emulator", "--model", "wmm", "--hub", hub)
+    fr3_params = str(Path(__file__).parents[2] / "controller_service" / "params" / "paper_fr3_rabic.toml")
+    ctl = spawn("controller", "controller", "--robot", "wmm", "--params", fr3_params, "--hub", hub)
+    assert ctl.popen.wait(timeout=30) == 2
+    out = ctl.output()
+    assert "has 9 joints" in out and "have 7" in out
+
+
+def test_schema_mismatch_is_refused(spawn, hub, zsession) -> None:
+    meta = RobotMeta(
+        robot_id="fake", model="fr3", joint_names=tuple(f"j{i}" for i in range(7)),
+        tau_max_Nm=(87.0,) * 7, tau_rate_max_Nm_per_s=(1000.0,) * 7, q_min_rad=(-1.0,) * 7,
+        q_max_rad=(1.0,) * 7, dq_max_rad_per_s=(2.0,) * 7,
+    )  # fmt: skip
+    good = encode_meta(MetaMsg(seq=0, t_send_ns=1, meta=meta))
+    future = good.replace(b"\xa1v\x01", b"\xa1v\x02", 1)
+    assert future != good
+    key = RobotKeys.for_robot("fake").meta
+    q = zsession.declare_queryable(key, lambda query: query.reply(key, future))
+    ctl = spawn("controller", "controller", "--robot", "fake", "--hub", hub, "--meta-timeout", "5")
+    assert ctl.popen.wait(timeout=30) == 2
+    assert "schema version" in ctl.output()
+    q.undeclare()
+
+
+def test_processes_exit_cleanly_on_sigterm(spawn, hub, zsession) -> None:
+    _states, commands, _health, _subs = _observe(zsession)
+    emu, ctl = _start_pair(spawn, hub)
+    wait_for(lambda: len(commands.snapshot()) > 200, 30.0, "commands")
+    assert ctl.stop() == 0
+    ctl.wait_output("controller stopped", 1.0)
+    assert emu.stop() == 0
+    emu.wait_output("emulator stopped", 1.0)
