@@ -46,7 +46,7 @@ from rabic_contract.messages import (
 )
 from rabic_contract.ratelog import RateLimitedLog
 from rabic_contract.robot import MODE_ESTOP, MODE_MOVE, MODE_REFLEX, RobotMeta
-from rabic_contract.rt import lock_memory, make_process_realtime, pin_process
+from rabic_contract.rt import CpuLatencyRequest, lock_memory, make_process_realtime, pin_process
 
 log = logging.getLogger("rabic.controller")
 
@@ -213,6 +213,17 @@ class ControllerNode:
                 )
         self.controllers = dict(controllers)
         self.active = active
+        self._warm_up()
+
+    def _warm_up(self, steps: int = 300) -> None:
+        """Run each controller on a synthetic state so the first real ticks are not slow
+        (first numpy calls, page faults); the first real state resets it anyway."""
+        for ctrl in self.controllers.values():
+            n = ctrl.dof
+            q = np.zeros(n)
+            ctrl.reset(0.0, q, q, q)
+            for k in range(steps):
+                ctrl.compute(k * 1e-3, q, q, q)
 
     def claim(self) -> None:
         """Claim the robot's command lease.
@@ -348,11 +359,18 @@ class ControllerNode:
         self._tele_pub = s.declare_publisher(self.keys.telemetry)
         ctl = s.declare_queryable(self.keys.control, self._on_control)
         sub = s.declare_subscriber(self.keys.state, self._on_state)
+        latency = None
         if cfg.rt:
             if cfg.rt_cpus:
                 pin_process(set(cfg.rt_cpus))
+            latency = CpuLatencyRequest()
             n = make_process_realtime()
-            log.info("real time: SCHED_FIFO on %d threads, memory locked: %s", n, lock_memory())
+            log.info(
+                "real time: SCHED_FIFO on %d threads, memory locked: %s, 0 µs CPU latency: %s",
+                n,
+                lock_memory(),
+                latency.active,
+            )
         limit = int(cfg.stale_after_ms * 1e6)
         try:
             while not self._stop.wait(0.005):
@@ -374,6 +392,8 @@ class ControllerNode:
                 self._cmd_pub = None
                 for p in pubs:
                     p.undeclare()
+            if latency is not None:
+                latency.close()
         return self.states
 
     def _telemetry(self, msg: StateMsg, ctrl: Controller) -> TelemetryMsg:

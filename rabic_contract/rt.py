@@ -84,3 +84,32 @@ def make_process_realtime(priority: int = 50) -> int:
                 )
                 return 0
     return changed
+
+
+class CpuLatencyRequest:
+    """Holds a PM-QoS request of 0 µs CPU wake-up latency (``/dev/cpu_dma_latency``) while
+    open: idle CPUs poll instead of halting, so a thread woken by a packet runs within
+    microseconds rather than after a C-state exit (on a VM: a host round trip of 50-200 µs).
+    Costs power; released by :meth:`close` or at process exit."""
+
+    PATH = "/dev/cpu_dma_latency"
+
+    def __init__(self) -> None:
+        self._fd: int | None = None
+        try:
+            fd = os.open(self.PATH, os.O_WRONLY)
+            os.write(fd, (0).to_bytes(4, "little", signed=True))
+            self._fd = fd
+        except OSError as exc:
+            log.warning("real time: cannot request 0 µs CPU latency via %s (%s)", self.PATH, exc)
+
+    @property
+    def active(self) -> bool:
+        """Whether the request is held."""
+        return self._fd is not None
+
+    def close(self) -> None:
+        """Release the request."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None

@@ -32,7 +32,7 @@ from rabic_contract.robot import (
     RobotBackend,
     RobotState,
 )
-from rabic_contract.rt import lock_memory, make_process_realtime, pin_process
+from rabic_contract.rt import CpuLatencyRequest, lock_memory, make_process_realtime, pin_process
 from robot_emulator.endpoint import RobotEndpoint, Stopped
 
 log = logging.getLogger("rabic.robot")
@@ -177,15 +177,18 @@ class RobotLoop:
         period = backend.meta.period_ns
         realtime = cfg.realtime
         lower_timer_slack()
+        latency = None
         if cfg.rt:
             if cfg.rt_cpus:
                 pin_process(set(cfg.rt_cpus))
+            latency = CpuLatencyRequest()
             n = make_process_realtime()
             locked = lock_memory()
             log.info(
-                "real time: SCHED_FIFO on %d threads, memory locked: %s, CPUs %s",
+                "real time: SCHED_FIFO on %d threads, memory locked: %s, 0 µs CPU latency: %s, CPUs %s",
                 n,
                 locked,
+                latency.active,
                 sorted(cfg.rt_cpus) or "any",
             )
         old_switch = sys.getswitchinterval()
@@ -237,4 +240,6 @@ class RobotLoop:
                     ep.publish_health(self.last_health)
         finally:
             sys.setswitchinterval(old_switch)
+            if latency is not None:
+                latency.close()
         return self.handled
