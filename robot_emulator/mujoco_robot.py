@@ -18,6 +18,7 @@ negated generalized contact force (robot-on-environment positive), low-pass filt
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -349,6 +350,20 @@ class MujocoRobot:
         self._state.tick += 1
         self._fill_state(limited=False)
         return self._state
+
+    def describe(self) -> dict[str, Any]:
+        """What a run's metrics should record about the robot and its scene."""
+        params = getattr(self, "scene_params", None)
+        out: dict[str, Any] = {
+            "gravity_compensated_joints": [
+                name
+                for name, g in zip(self._spec.joint_names, self._spec.gravity_compensated, strict=True)
+                if g
+            ],
+        }
+        if params is not None and dataclasses.is_dataclass(params) and not isinstance(params, type):
+            out["scene_params"] = dataclasses.asdict(params)
+        return out
 
     def scene_observation(self) -> dict[str, Any]:
         """Scene quantities for metrics.
