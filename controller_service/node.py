@@ -358,7 +358,8 @@ class ControllerNode:
         )
         self._tele_pub = s.declare_publisher(self.keys.telemetry)
         ctl = s.declare_queryable(self.keys.control, self._on_control)
-        sub = s.declare_subscriber(self.keys.state, self._on_state)
+        # indirect=False: run the step on Zenoh's network thread, no hand-off to another thread
+        sub = s.declare_subscriber(self.keys.state, zenoh.handlers.Callback(self._on_state, indirect=False))
         latency = None
         if cfg.rt:
             if cfg.rt_cpus:

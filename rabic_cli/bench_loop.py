@@ -35,6 +35,7 @@ class LoopBenchConfig:
     json_path: str | None = None
     rt: bool = False
     dashboard: bool = False
+    zenoh_cfg: tuple[str, ...] = ()
 
 
 def _pct(a: np.ndarray, qs: tuple[float, ...]) -> list[float]:
@@ -80,6 +81,7 @@ def measure_loop(cfg: LoopBenchConfig, workdir: Path, extra_args: tuple[str, ...
         "seconds": cfg.seconds,
         "model": cfg.model,
         "rt": cfg.rt,
+        "zenoh_cfg": list(cfg.zenoh_cfg),
         "cycles": cycles,
         "misses": int(counters["misses"]),
         "miss_rate": round(counters["misses"] / cycles, 6) if cycles else None,

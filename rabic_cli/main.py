@@ -171,6 +171,7 @@ def _bench_loop(ns: argparse.Namespace) -> int:
             json_path=ns.json,
             rt=ns.rt,
             dashboard=ns.dashboard,
+            zenoh_cfg=tuple(ns.cfg),
         )
     )
 
@@ -307,6 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
     bl.add_argument("--json", help="write the figures to this file")
     bl.add_argument("--rt", action="store_true", help="also ask for real-time scheduling")
     bl.add_argument("--dashboard", action="store_true", help="also run with dashboard + browser")
+    bl.add_argument("--cfg", action="append", default=[], help="zenoh KEY:VALUE for both processes")
     bl.add_argument("--verbose", action="store_true")
     bl.set_defaults(func=_bench_loop)
     bk = bs.add_parser("lockstep", help="lock-step steps per second, in-process and over Zenoh")

@@ -106,7 +106,11 @@ class RobotEndpoint:
         self._slot_tau = np.zeros(n)
         self._slot_rx_ns = 0
         self._stopped = False
-        self._cmd_sub = session.declare_subscriber(k.command, self._on_command)
+        # indirect=False: the callback runs on Zenoh's network thread (the default hands each
+        # sample to a separate Python thread first: one more wake-up inside the round trip)
+        self._cmd_sub = session.declare_subscriber(
+            k.command, zenoh.handlers.Callback(self._on_command, indirect=False)
+        )
         self._meta_q = session.declare_queryable(k.meta, self._on_meta)
         self._ctl_q = session.declare_queryable(k.control, self._on_control_query)
         self._ctl_sub = session.declare_subscriber(k.control, self._on_control_put)

@@ -123,6 +123,7 @@ class RobotLoop:
         if recover and (self.estop or mon.reflex):
             self.estop = False
             mon.recover()
+            self.driven = False  # idle until the holder's next valid command
             self._last_tau[:] = 0.0
             log.info("recovered at tick %d", tick)
         if restart:
