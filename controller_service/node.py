@@ -133,7 +133,13 @@ def control_request(
         arg=arg,
     )
     replies = []
-    for reply in session.get(keys.control, payload=encode_control(msg), timeout=timeout_s):
+    for reply in session.get(
+        keys.control,
+        payload=encode_control(msg),
+        timeout=timeout_s,
+        target=zenoh.QueryTarget.ALL,  # robot and controller both serve the control key
+        consolidation=zenoh.ConsolidationMode.NONE,
+    ):
         if reply.ok is not None:
             try:
                 replies.append(decode_control_reply(reply.ok.payload.to_bytes()))

@@ -9,7 +9,7 @@ from controller_service.base import Controller, make_controller
 from controller_service.params import ControllerParams, load_params, load_shipped
 from controller_service.trajectories import SineTrajectory
 from rabic_cli.scenarios import SCENARIOS, Scenario, get_scenario
-from rabic_contract.errors import ParameterError
+from rabic_contract.errors import ParameterError, SchemaMismatch
 
 DEFAULT_SCENARIO = {"fr3": "D", "wmm": "B.3"}
 """The scene a model runs when no scenario is named."""
@@ -57,10 +57,9 @@ def build_controllers(
         if params_file and kind == active:
             params = load_params(params_file)
             if params.dof != trajectory.dof:
-                raise ParameterError(
-                    "params",
-                    f"{params_file} has {params.dof} joints",
-                    f"{trajectory.dof} for the {model}",
+                raise SchemaMismatch(
+                    f"the {model} robot has {trajectory.dof} joints, the parameters {params_file} "
+                    f"have {params.dof}: use parameters for this robot"
                 )
         out[kind] = make_controller(params, trajectory, dt_s)
     return out

@@ -180,10 +180,13 @@ class RobotEndpoint:
             self._slot_rx_ns = t_rx
         self._event.set()
 
-    def wait_command(self, seq: int, deadline_ns: int | None) -> tuple[np.ndarray, int] | None:
+    def wait_command(
+        self, seq: int, deadline_ns: int | None, *, close: bool = True
+    ) -> tuple[np.ndarray, int] | None:
         """Wait for the command answering state ``seq`` until ``deadline_ns`` (monotonic;
         None: no deadline). Returns (torque (slot buffer, copy to keep), arrival time [ns])
-        or None when the deadline passed (the window closes: a later command is stale).
+        or None when the deadline passed; with ``close`` the window then closes (a later
+        command is stale: real time), without it the wait may simply be resumed (lock-step).
 
         Raises:
             Stopped: :meth:`stop` was called.
@@ -199,7 +202,7 @@ class RobotEndpoint:
                 if deadline_ns is not None:
                     timeout = (deadline_ns - time.monotonic_ns()) * 1e-9
                     if timeout <= 0:
-                        if seq == self._newest:
+                        if close and seq == self._newest:
                             self._open = False
                         return None
                 ev.clear()

@@ -146,7 +146,7 @@ class RobotLoop:
         while True:
             limit = deadline_ns if self.cfg.realtime else time.monotonic_ns() + 100_000_000
             try:
-                got = ep.wait_command(seq, limit)
+                got = ep.wait_command(seq, limit, close=self.cfg.realtime)
             except Stopped:
                 return None
             if got is not None:

@@ -36,11 +36,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         with lock:
             print(sample.payload.to_bytes().hex(), flush=True)
 
-    with open_session(options_from_args(ns)) as session:
-        sub = session.declare_subscriber(RobotKeys.for_robot(ns.robot).health, on_health)
+    with (
+        open_session(options_from_args(ns)) as session,
+        session.declare_subscriber(RobotKeys.for_robot(ns.robot).health, on_health),
+    ):
         print("probe ready", flush=True)
         done.wait(ns.seconds)
-        sub.undeclare()
     return 0
 
 

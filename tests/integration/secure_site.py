@@ -1,17 +1,16 @@
-"""A secured Zenoh site for the tests, built from ``deploy/`` as a deployment would be.
+"""A secured Zenoh site for the tests, built with ``deploy/`` as a deployment would be.
 
-Certificates come from ``deploy/gen-certs.sh``; the users dictionary gets a random
-password per role; the router and every role use the ``deploy/zenoh/*.json5`` files
-unchanged, with the site's values (certificate paths, password, endpoints) given on the
-command line (``--cfg KEY:VALUE``, ``--listen``, ``--connect``), the way a site overrides
-the shipped files.
+Certificates come from ``deploy/gen-certs.sh``; the users dictionary and the role files
+with their passwords from ``deploy/gen-users.sh`` (``deploy/zenoh/ROLE.json5`` plus the
+password); the router uses ``deploy/zenoh/router.json5`` unchanged. The site's other
+values (certificate paths, endpoints) are given on the command line (``--cfg KEY:VALUE``,
+``--listen``, ``--connect``), the way a site overrides the shipped files.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import secrets
 import shutil
 import subprocess
 import sys
@@ -34,13 +33,21 @@ def _cfg(key: str, value: object) -> str:
     return f"{key}:{json.dumps(value)}"
 
 
+def _script(name: str, *args: str) -> None:
+    done = subprocess.run(
+        [str(DEPLOY / name), *args], capture_output=True, text=True, timeout=60, check=False
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"{name} failed ({done.returncode}):\n{done.stdout}{done.stderr}")
+
+
 @dataclass(frozen=True, slots=True)
 class Identity:
     """What a client presents instead of its role's own credentials (None: its own).
 
     Attributes:
         user: user name.
-        password: password (None: the site's password of ``user``).
+        password: password (None: the site's password of ``user``, or the role's own).
         cert_dir: directory of the certificate (another CA's, say).
         cert: certificate name in that directory (e.g. another role's).
     """
@@ -59,33 +66,30 @@ class SecureSite:
         certs: directory with ``ca.pem``, ``router.{pem,key}``, ``ROLE.{pem,key}``.
         users_file: the router's ``user:password`` dictionary.
         passwords: role → password.
+        zenoh_dir: the role files with their passwords (``ROLE.json5``).
     """
 
     certs: Path
     users_file: Path
     passwords: dict[str, str]
+    zenoh_dir: Path
 
     @classmethod
     def create(cls, directory: Path, router_sans: Sequence[str] = ()) -> SecureSite:
         """Generate certificates (router SANs: loopback + ``router_sans``) and passwords.
 
         Raises:
-            RuntimeError: openssl is missing or gen-certs.sh failed.
+            RuntimeError: openssl is missing or a deploy script failed.
         """
         if shutil.which("openssl") is None:
             raise RuntimeError("openssl not found: run deploy/install-system-deps.sh (as root)")
         certs = directory / "certs"
-        argv = [str(DEPLOY / "gen-certs.sh"), "-o", str(certs)]
-        for san in router_sans:
-            argv += ["-s", san]
-        done = subprocess.run(argv, capture_output=True, text=True, timeout=60, check=False)
-        if done.returncode != 0:
-            raise RuntimeError(f"gen-certs.sh failed ({done.returncode}):\n{done.stdout}{done.stderr}")
-        passwords = {role: secrets.token_urlsafe(18) for role in ROLES}
+        sans = [a for san in router_sans for a in ("-s", san)]
+        _script("gen-certs.sh", "-o", str(certs), *sans)
+        _script("gen-users.sh", "-o", str(directory), *ROLES)
         users_file = directory / "users.txt"
-        users_file.write_text("".join(f"{r}:{p}\n" for r, p in passwords.items()))
-        users_file.chmod(0o600)
-        return cls(certs=certs, users_file=users_file, passwords=passwords)
+        passwords = dict(line.split(":", 1) for line in users_file.read_text().splitlines())
+        return cls(certs=certs, users_file=users_file, passwords=passwords, zenoh_dir=directory / "zenoh")
 
     def router_argv(self, *listen: str) -> list[str]:
         """`rabic router` arguments: the deploy config, listening on ``listen``."""
@@ -102,24 +106,28 @@ class SecureSite:
         return argv
 
     def client_cfg(self, role: str, identity: Identity | None = None) -> list[str]:
-        """``--cfg`` items for a client of ``role``: its own user, password and certificate,
-        or those of ``identity`` where it says so."""
+        """``--cfg`` items for a client of ``role``: the site's certificate paths, and the
+        user, password or certificate of ``identity`` where it gives one."""
         ident = identity or Identity()
         certs = ident.cert_dir or self.certs
         cert = ident.cert or role
-        user = ident.user or role
-        password = self.passwords.get(user, "") if ident.password is None else ident.password
-        return [
+        items = [
             _cfg(f"{TLS}/root_ca_certificate", str(self.certs / "ca.pem")),
             _cfg(f"{TLS}/connect_certificate", str(certs / f"{cert}.pem")),
             _cfg(f"{TLS}/connect_private_key", str(certs / f"{cert}.key")),
-            _cfg(f"{USRPWD}/user", user),
-            _cfg(f"{USRPWD}/password", password),
         ]
+        if ident.user is not None:
+            items.append(_cfg(f"{USRPWD}/user", ident.user))
+        if ident.user is not None or ident.password is not None:
+            password = (
+                self.passwords.get(ident.user or role, "") if ident.password is None else ident.password
+            )
+            items.append(_cfg(f"{USRPWD}/password", password))
+        return items
 
     def client_argv(self, role: str, connect: str, identity: Identity | None = None) -> list[str]:
         """Zenoh command-line options of a ``role`` process connecting to ``connect``."""
-        argv = ["--config", str(ZENOH_DIR / f"{role}.json5"), "--connect", connect]
+        argv = ["--config", str(self.zenoh_dir / f"{role}.json5"), "--connect", connect]
         for item in self.client_cfg(role, identity):
             argv += ["--cfg", item]
         return argv
@@ -130,7 +138,7 @@ class SecureSite:
         """The same as :meth:`client_argv`, for a session opened by the test itself."""
         items = [*self.client_cfg(role, identity), *extra_cfg]
         return ZenohOptions(
-            config_file=str(ZENOH_DIR / f"{role}.json5"),
+            config_file=str(self.zenoh_dir / f"{role}.json5"),
             connect=(connect,),
             cfg=tuple(parse_cfg_item(i) for i in items),
         )

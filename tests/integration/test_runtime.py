@@ -28,6 +28,7 @@ from rabic_contract.messages import (
     MetaMsg,
 )
 from rabic_contract.robot import MODE_MOVE, MODE_REFLEX, RobotMeta
+from rabic_contract.zenoh_config import ZenohOptions, open_session
 from tests.integration.conftest import Collector, Proc, wait_for
 
 pytestmark = pytest.mark.integration
@@ -155,10 +156,10 @@ def test_dof_mismatch_is_refused(spawn, hub) -> None:
     ctl = spawn("controller", "controller", "--robot", "wmm", "--params", fr3_params, "--hub", hub)
     assert ctl.popen.wait(timeout=30) == 2
     out = ctl.output()
-    assert "has 9 joints" in out and "have 7" in out
+    assert "has 9 joints" in out and "have 7" in out, out
 
 
-def test_schema_mismatch_is_refused(spawn, hub, zsession) -> None:
+def test_schema_mismatch_is_refused(spawn, hub) -> None:
     meta = RobotMeta(
         robot_id="fake", model="fr3", joint_names=tuple(f"j{i}" for i in range(7)),
         tau_max_Nm=(87.0,) * 7, tau_rate_max_Nm_per_s=(1000.0,) * 7, q_min_rad=(-1.0,) * 7,
@@ -168,11 +169,12 @@ def test_schema_mismatch_is_refused(spawn, hub, zsession) -> None:
     future = good.replace(b"\xa1v\x01", b"\xa1v\x02", 1)
     assert future != good
     key = RobotKeys.for_robot("fake").meta
-    q = zsession.declare_queryable(key, lambda query: query.reply(key, future))
-    ctl = spawn("controller", "controller", "--robot", "fake", "--hub", hub, "--meta-timeout", "5")
-    assert ctl.popen.wait(timeout=30) == 2
-    assert "schema version" in ctl.output()
-    q.undeclare()
+    with open_session(ZenohOptions(hub=True, hub_endpoint=hub)) as robot:  # a fake robot on the hub
+        q = robot.declare_queryable(key, lambda query: query.reply(key, future))
+        ctl = spawn("controller", "controller", "--robot", "fake", "--hub", hub, "--meta-timeout", "10")
+        assert ctl.popen.wait(timeout=30) == 2
+        assert "schema version" in ctl.output()
+        q.undeclare()
 
 
 def test_processes_exit_cleanly_on_sigterm(spawn, hub, zsession) -> None:

@@ -1,0 +1,538 @@
+"""Record every message of one robot to an MCAP file, and read such a file back.
+
+**What is recorded.** Every payload received on ``rabic/{robot}/state``, ``command``,
+``telemetry`` and ``health``, plus the robot's ``meta`` (queried whenever its liveliness
+token appears). Each payload is written twice:
+
+- on ``/rabic/{robot}/{kind}``, message encoding ``json`` with a ``jsonschema`` schema
+  (``rabic.{kind}``): the wire map with every ``f64[n]`` bin as a JSON array of numbers
+  (non-finite values, allowed only in ``meta`` limits, become ``null``), so Foxglove plots
+  ``q_rad[0]`` or ``rtt_us.p99`` directly. Payloads the decoder rejects get no JSON
+  message (they are counted by reason);
+- on ``/raw/rabic/{robot}/{kind}``, message encoding ``msgpack``, no schema: the payload
+  bytes exactly as received, rejected ones included. ``rabic replay`` re-publishes these.
+
+Channel metadata ``key`` holds the Zenoh key. Times: ``log_time`` is the recorder's
+``CLOCK_MONOTONIC`` when the sample arrived (taken in the subscriber callback),
+``publish_time`` the sender's ``t_send_ns`` (its ``CLOCK_MONOTONIC``; on one machine the
+two are comparable: ``log_time − publish_time`` is the transport latency), ``sequence``
+the message's ``seq`` (low 32 bits; the JSON keeps it whole). A ``rabic.clock`` metadata
+record gives the wall-clock time at the start.
+
+**Nothing lost.** Subscriber callbacks only append ``(kind, payload, receive time)`` to a
+queue; one writer thread decodes, converts and writes. Per sender and key the writer
+checks that ``seq`` grows by one and counts gaps. A chunk is closed and flushed to the OS
+at least every ``chunk_s`` (default 1 s): after a SIGKILL every completed chunk is
+readable with :func:`read_recording`; SIGINT/SIGTERM finish the file with its summary.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import msgpack
+import numpy as np
+import zenoh
+from mcap.exceptions import InvalidMagic
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from rabic_contract import codec
+from rabic_contract.errors import DecodeError, RabicError
+from rabic_contract.keys import RobotKeys
+from rabic_contract.ratelog import RateLimitedLog
+
+log = logging.getLogger("rabic.record")
+
+STREAMS = ("state", "command", "telemetry", "health")
+"""The keys subscribed to, in ``rabic/{robot}/…``."""
+KINDS = (*STREAMS, "meta")
+"""Everything recorded (``meta`` comes from queries)."""
+RAW_ENCODING = "msgpack"
+RAW_PREFIX = "/raw"
+
+_N = {"type": "number"}
+_I = {"type": "integer"}
+_S = {"type": "string"}
+_B = {"type": "boolean"}
+_A = {"type": "array", "items": {"type": ["number", "null"]}}
+_LAT = {"type": "object", "properties": {k: _N for k in ("count", "p50", "p90", "p99", "p999", "max")}}
+_HEADER = {"v": _I, "kind": _S, "seq": _I, "t_send_ns": _I}
+_FIELDS: dict[str, dict[str, Any]] = {
+    "state": {
+        "robot_id": _S,
+        "tick": _I,
+        "time_s": _N,
+        **{k: _A for k in ("q_rad", "dq_rad_per_s", "tau_cmd_Nm", "tau_measured_Nm", "tau_ext_Nm")},
+        "pose_ee": _A,
+        "contact_force_N": _N,
+        "mode": _S,
+        "reflex": _B,
+        "torque_limited": _B,
+        "success_rate": _N,
+    },
+    "command": {"controller_id": _S, "state_seq": _I, "tau_Nm": _A},
+    "telemetry": {
+        "controller_id": _S,
+        "controller": _S,
+        "params": _S,
+        "tick": _I,
+        "time_s": _N,
+        "n_terms": _I,
+        **{
+            k: _A
+            for k in (
+                "theta_d_rad",
+                "e_rad",
+                "tau_Nm",
+                "theta_r_rad",
+                "xi1",
+                "xi2",
+                "z",
+                "phi_hat",
+                "psi_hat",
+            )
+        },
+    },
+    "health": {
+        "robot_id": _S,
+        **{k: _I for k in ("tick", "cycles", "misses", "stale", "consecutive_misses")},
+        "consecutive_misses_max": _I,
+        "rejected": {"type": "object", "additionalProperties": _I},
+        "success_rate": _N,
+        "success_rate_min": _N,
+        "rtt_us": _LAT,
+        "jitter_us": _LAT,
+        "reflex": _B,
+        "reflex_reason": _S,
+        "mode": _S,
+        "lease_holder": _S,
+    },
+    "meta": {
+        "robot_id": _S,
+        "model": _S,
+        "dof": _I,
+        "joint_names": {"type": "array", "items": _S},
+        **{
+            k: _A
+            for k in ("tau_max_Nm", "tau_rate_max_Nm_per_s", "q_min_rad", "q_max_rad", "dq_max_rad_per_s")
+        },
+        "period_ns": _I,
+        "gravity_compensated": _B,
+        "model_hash": _S,
+        "scene": _S,
+    },
+}
+
+
+def json_schema(kind: str) -> bytes:
+    """The JSON schema of the JSON channel of ``kind``."""
+    props = {**_HEADER, **_FIELDS[kind]}
+    return json.dumps({"title": f"rabic.{kind}", "type": "object", "properties": props}).encode()
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, bytes):  # f64[n], little-endian
+        arr = np.frombuffer(value, dtype="<f8")
+        if np.isfinite(arr).all():
+            return arr.tolist()
+        return [x if np.isfinite(x) else None for x in arr.tolist()]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def payload_to_json(payload: bytes) -> dict[str, Any]:
+    """The wire map of an accepted payload as JSON-ready values (bins → number arrays)."""
+    m = msgpack.unpackb(payload)
+    out: dict[str, Any] = _jsonable(m)
+    return out
+
+
+# ---------------------------------------------------------------- decoding per kind
+
+
+@dataclass
+class _Decoded:
+    seq: int
+    t_send_ns: int
+    sender: str
+
+
+def _command_dof(payload: bytes) -> int:
+    """dof of a command before any state was seen: from its ``tau_Nm`` length."""
+    try:
+        tau = msgpack.unpackb(payload).get("tau_Nm")
+    except Exception:
+        return 1
+    return max(1, len(tau) // 8) if isinstance(tau, bytes) else 1
+
+
+def _decode(kind: str, payload: bytes, dof: int | None) -> tuple[_Decoded, int | None]:
+    """Validate ``payload`` with the decoder of its key; returns (header, dof learnt).
+
+    Raises:
+        DecodeError: the payload does not match the contract.
+    """
+    if kind == "state":
+        s = codec.decode_state(payload, dof)
+        return _Decoded(s.seq, s.t_send_ns, s.robot_id), s.dof
+    if kind == "command":
+        c = codec.decode_command(payload, dof or _command_dof(payload))
+        return _Decoded(c.seq, c.t_send_ns, c.controller_id), dof
+    if kind == "telemetry":
+        t = codec.decode_telemetry(payload, dof)
+        return _Decoded(t.seq, t.t_send_ns, t.controller_id), t.dof
+    if kind == "health":
+        h = codec.decode_health(payload)
+        return _Decoded(h.seq, h.t_send_ns, h.robot_id), dof
+    m = codec.decode_meta(payload)
+    return _Decoded(m.seq, m.t_send_ns, m.meta.robot_id), m.meta.dof
+
+
+# ---------------------------------------------------------------- the MCAP file
+
+
+class RecordingWriter:
+    """The MCAP file: a JSON and a raw channel per kind; chunks closed on time.
+
+    Not thread-safe: one writer thread.
+    """
+
+    def __init__(self, out: IO[bytes], robot_id: str, chunk_s: float, chunk_size: int) -> None:
+        self._fh = out
+        self._w = Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._w.start(profile="", library="rabic-hil record")
+        self._w.add_metadata(
+            "rabic.clock",
+            {
+                "log_time": "recorder CLOCK_MONOTONIC at arrival [ns]",
+                "publish_time": "sender t_send_ns (its CLOCK_MONOTONIC) [ns]",
+                "monotonic_at_start_ns": str(time.monotonic_ns()),
+                "wall_clock_at_start": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            },
+        )
+        self._json: dict[str, int] = {}
+        self._raw: dict[str, int] = {}
+        keys = RobotKeys.for_robot(robot_id)
+        for kind in KINDS:
+            key = f"{keys.state.rsplit('/', 1)[0]}/{kind}"
+            sid = self._w.register_schema(name=f"rabic.{kind}", encoding="jsonschema", data=json_schema(kind))
+            self._json[kind] = self._w.register_channel(
+                topic=f"/{key}", message_encoding="json", schema_id=sid, metadata={"key": key}
+            )
+            self._raw[kind] = self._w.register_channel(
+                topic=f"{RAW_PREFIX}/{key}", message_encoding=RAW_ENCODING, schema_id=0, metadata={"key": key}
+            )
+        self._chunk_ns = int(chunk_s * 1e9)
+        self._last_flush = time.monotonic_ns()
+
+    def write(self, kind: str, payload: bytes, log_ns: int, header: _Decoded | None) -> None:
+        """Write one payload (raw always; JSON when it was accepted: ``header`` given)."""
+        seq = header.seq if header is not None else 0
+        pub = header.t_send_ns if header is not None else log_ns
+        self._w.add_message(
+            channel_id=self._raw[kind],
+            log_time=log_ns,
+            publish_time=pub,
+            data=payload,
+            sequence=seq & 0xFFFFFFFF,
+        )
+        if header is not None:
+            data = json.dumps(payload_to_json(payload), separators=(",", ":"), allow_nan=False).encode()
+            self._w.add_message(
+                channel_id=self._json[kind],
+                log_time=log_ns,
+                publish_time=pub,
+                data=data,
+                sequence=seq & 0xFFFFFFFF,
+            )
+
+    def maybe_flush(self, now_ns: int) -> None:
+        """Close the chunk in progress and push it to the OS if ``chunk_s`` has passed."""
+        if now_ns - self._last_flush >= self._chunk_ns:
+            self._w.flush()
+            self._last_flush = now_ns
+
+    def finish(self, summary: dict[str, str]) -> None:
+        """Write the summary metadata, the index and the footer."""
+        self._w.add_metadata("rabic.recording", summary)
+        self._w.finish()
+        self._fh.flush()
+
+
+# ---------------------------------------------------------------- the recorder
+
+
+@dataclass
+class RecordStats:
+    """What the recorder saw.
+
+    Attributes:
+        received: payloads per kind (all, rejected included).
+        rejected: payloads per kind that the decoder rejected, by reason.
+        gaps: messages missing per kind (``seq`` jumps by more than one, per sender).
+        restarts: a sender's ``seq`` went back (a restarted process) per kind.
+        last_seq: the last ``seq`` per (kind, sender).
+    """
+
+    received: dict[str, int] = field(default_factory=lambda: dict.fromkeys(KINDS, 0))
+    rejected: dict[str, dict[str, int]] = field(default_factory=dict)
+    gaps: dict[str, int] = field(default_factory=lambda: dict.fromkeys(KINDS, 0))
+    restarts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(KINDS, 0))
+    last_seq: dict[tuple[str, str], int] = field(default_factory=dict)
+
+    @property
+    def total(self) -> int:
+        """All payloads received."""
+        return sum(self.received.values())
+
+    def summary(self) -> dict[str, str]:
+        """As MCAP metadata (str → str)."""
+        return {
+            "received": json.dumps(self.received),
+            "rejected": json.dumps(self.rejected),
+            "gaps": json.dumps(self.gaps),
+            "restarts": json.dumps(self.restarts),
+        }
+
+
+class Recorder:
+    """Subscribes to one robot's keys and writes everything to an MCAP file."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        robot_id: str,
+        out: IO[bytes],
+        *,
+        chunk_s: float = 1.0,
+        chunk_size: int = 16 << 20,
+    ) -> None:
+        """Prepare the file; nothing is subscribed before :meth:`run`.
+
+        Args:
+            session: an open Zenoh session (the caller closes it).
+            robot_id: the robot to record.
+            out: the file, opened for binary writing.
+            chunk_s: close a chunk at least this often [s] (what a SIGKILL may lose).
+            chunk_size: or when it holds this many bytes (uncompressed).
+        """
+        self.session = session
+        self.keys = RobotKeys.for_robot(robot_id)
+        self.stats = RecordStats()
+        self._file = RecordingWriter(out, robot_id, chunk_s, chunk_size)
+        self._queue: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()
+        self._meta_wanted = threading.Event()
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._dof: int | None = None
+        self._rlog = RateLimitedLog(log)
+
+    def _callback(self, kind: str) -> Callable[[zenoh.Sample], None]:
+        put = self._queue.put
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            t_rx = time.monotonic_ns()
+            put((kind, sample.payload.to_bytes(), t_rx))
+
+        return on_sample
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._meta_wanted.set()  # a robot (re)appeared: record its meta
+
+    def _meta_loop(self) -> None:
+        while not self._stop.is_set():
+            if not self._meta_wanted.wait(0.2):
+                continue
+            self._meta_wanted.clear()
+            try:
+                for reply in self.session.get(self.keys.meta, timeout=2.0):
+                    if reply.ok is not None:
+                        self._queue.put(("meta", reply.ok.payload.to_bytes(), time.monotonic_ns()))
+            except zenoh.ZError as exc:
+                log.warning("meta query failed: %s", exc)
+
+    def wait_ready(self, timeout_s: float) -> bool:
+        """Whether the subscribers are declared (within ``timeout_s``)."""
+        return self._ready.wait(timeout_s)
+
+    def stop(self) -> None:
+        """End :meth:`run` (from another thread or a signal handler)."""
+        self._stop.set()
+
+    def _handle(self, kind: str, payload: bytes, t_rx: int) -> None:
+        st = self.stats
+        st.received[kind] += 1
+        try:
+            header, dof = _decode(kind, payload, self._dof if kind != "meta" else None)
+        except DecodeError as exc:
+            by_reason = st.rejected.setdefault(kind, {})
+            by_reason[exc.reason] = by_reason.get(exc.reason, 0) + 1
+            self._rlog.warning(
+                f"{kind}:{exc.reason}", "recorded an invalid %s payload (raw only): %s", kind, exc
+            )
+            self._file.write(kind, payload, t_rx, None)
+            return
+        if kind in ("state", "meta"):
+            self._dof = dof
+        if kind != "meta":
+            key = (kind, header.sender)
+            last = st.last_seq.get(key)
+            if last is not None:
+                if header.seq > last + 1:
+                    st.gaps[kind] += header.seq - last - 1
+                    self._rlog.warning(
+                        f"gap:{kind}",
+                        "%s from %r: seq jumped from %d to %d (%d missing)",
+                        kind,
+                        header.sender,
+                        last,
+                        header.seq,
+                        header.seq - last - 1,
+                    )
+                elif header.seq <= last:
+                    st.restarts[kind] += 1
+                    log.info(
+                        "%s from %r: seq went back from %d to %d (restarted)",
+                        kind,
+                        header.sender,
+                        last,
+                        header.seq,
+                    )
+            st.last_seq[key] = header.seq
+        self._file.write(kind, payload, t_rx, header)
+
+    def run(self) -> RecordStats:
+        """Record until :meth:`stop`; then write everything still queued and finish."""
+        old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(5e-4)  # callbacks must not wait long for the interpreter lock
+        s = self.session
+        base = self.keys.state.rsplit("/", 1)[0]
+        subs = [s.declare_subscriber(f"{base}/{k}", self._callback(k)) for k in STREAMS]
+        alive = s.liveliness().declare_subscriber(self.keys.alive, self._on_alive, history=True)
+        meta_thread = threading.Thread(target=self._meta_loop, name="record-meta", daemon=True)
+        meta_thread.start()
+        self._meta_wanted.set()
+        self._ready.set()
+        get = self._queue.get
+        try:
+            while not self._stop.is_set():
+                try:
+                    item = get(timeout=0.05)
+                except queue.Empty:
+                    self._file.maybe_flush(time.monotonic_ns())
+                    continue
+                self._handle(*item)
+                self._file.maybe_flush(item[2])
+        finally:
+            for sub in subs:
+                sub.undeclare()
+            alive.undeclare()
+            meta_thread.join(timeout=3.0)
+            while True:
+                try:
+                    self._handle(*self._queue.get_nowait())
+                except queue.Empty:
+                    break
+            self._file.finish(self.stats.summary())
+            sys.setswitchinterval(old_switch)
+        return self.stats
+
+
+# ---------------------------------------------------------------- reading
+
+
+class RecordingError(RabicError, ValueError):
+    """A file is not a readable rabic recording."""
+
+
+@dataclass(frozen=True, slots=True)
+class RecordedMessage:
+    """One message of a recording.
+
+    Attributes:
+        key: the Zenoh key it was received on.
+        kind: ``state``, ``command``, ``telemetry``, ``health`` or ``meta``.
+        raw: from the raw channel (payload bytes) rather than the JSON one.
+        log_time_ns: recorder's clock at arrival [ns].
+        publish_time_ns: sender's ``t_send_ns`` [ns] (the arrival time for rejected payloads).
+        sequence: ``seq`` (low 32 bits).
+        data: the payload (raw) or the JSON text.
+    """
+
+    key: str
+    kind: str
+    raw: bool
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    data: bytes
+
+
+@dataclass
+class ReadResult:
+    """Whether :func:`read_recording` reached the file's footer.
+
+    Attributes:
+        complete: the file ends with its summary and footer (closed cleanly).
+        error: why reading stopped early (a truncated file), ``""`` if complete.
+    """
+
+    complete: bool = False
+    error: str = ""
+
+
+def read_recording(
+    path: str | Path, result: ReadResult | None = None, *, raw: bool | None = None
+) -> Iterator[RecordedMessage]:
+    """The messages of a recording in file order; a truncated file (SIGKILL) yields every
+    completed chunk, then stops (``result.error`` says where).
+
+    Args:
+        path: the MCAP file.
+        result: filled in with whether the file was complete.
+        raw: only raw (True) or only JSON (False) messages; None: both.
+
+    Raises:
+        RecordingError: the file is not an MCAP file.
+    """
+    res = result if result is not None else ReadResult()
+    channels: dict[int, tuple[str, str, bool]] = {}
+    with open(path, "rb") as fh:
+        reader = StreamReader(fh, validate_crcs=True)
+        records = reader.records
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:
+                res.complete = True
+                return
+            except InvalidMagic as exc:
+                raise RecordingError(f"{path} is not an MCAP file: {exc}") from None
+            except Exception as exc:  # the end of a truncated file: partial record or chunk
+                res.error = f"truncated: {exc!r}"
+                return
+            if isinstance(rec, Channel):
+                key = rec.metadata.get("key", rec.topic.lstrip("/"))
+                channels[rec.id] = (key, key.rsplit("/", 1)[-1], rec.message_encoding == RAW_ENCODING)
+            elif isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                if ch is None or (raw is not None and ch[2] != raw):
+                    continue
+                yield RecordedMessage(
+                    ch[0], ch[1], ch[2], rec.log_time, rec.publish_time, rec.sequence, rec.data
+                )

@@ -1,0 +1,438 @@
+"""The FR3 bridge (`rabic bridge franka`) against franky-sim, a libfranka-protocol simulator.
+
+Real processes: franky-sim (``python -m franka_bridge.sim``), the bridge, the controller,
+and this process as a Zenoh client. franky-sim binds TCP 1337/1338 of one address (libfranka
+has no port option), so each test's simulator takes its own random free 127.x.y.z address
+(``--hostname auto``) and its own Zenoh hub port: tests do not collide. Every process is
+stopped at teardown (the bridge before the simulator), every wait has a timeout.
+
+franky-sim runs its 1 kHz loop in Python and falls behind real time on a loaded machine;
+everything here is timed on the robot's clock (``time_s``) or on events, not on wall time.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zenoh
+
+from controller_service.node import control_request, fetch_meta
+from controller_service.params import RabicParams, load_shipped
+from controller_service.trajectories import paper_fr3_trajectory
+from franka_bridge.record import ACTION_CODES, OUTCOME_HIT, OUTCOME_MISS, PHASE_CODES
+from franka_bridge.sim import SCENARIO_D_Q0_rad
+from franka_bridge.supervisor import Action, Phase
+from rabic_contract.codec import CommandEncoder, decode_health, decode_state
+from rabic_contract.keys import RobotKeys
+from rabic_contract.messages import REFLEX_COMMUNICATION, HealthMsg, StateMsg
+from tests.integration.conftest import Collector, Proc, wait_for
+
+pylibfranka = pytest.importorskip("pylibfranka", reason="the bridge needs pylibfranka (test extra)")
+pytest.importorskip("franky_sim", reason="these tests need franky-sim (test extra)")
+
+pytestmark = pytest.mark.integration
+
+ROBOT = "fr3"
+KEYS = RobotKeys.for_robot(ROBOT)
+TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
+STEP_MAX_Nm = 1000.0 * 0.001  # 1000 Nm/s over one 1 ms cycle
+D = np.array([10.0, 10.0, 10.0, 10.0, 4.0, 4.0, 2.0])  # the bridge's default damping
+CODE = {**{a: ACTION_CODES[a] for a in Action}, **{p: PHASE_CODES[p] for p in Phase}}
+WRITES = (ACTION_CODES[Action.START], ACTION_CODES[Action.SEND], ACTION_CODES[Action.FINISH])
+# franky-sim's MuJoCo FR3 uses the published Coulomb friction (frictionloss), which it does
+# not compensate (a real FR3 adds its own friction compensation).
+FRICTION_Nm = np.array([1.137, 1.137, 1.137, 1.137, 0.763, 0.44, 0.248])
+
+
+@dataclass
+class FrankySim:
+    """A running franky-sim and the address the bridge connects to."""
+
+    ip: str
+    proc: Proc
+
+
+@pytest.fixture
+def franky_sim(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[FrankySim]:
+    """franky-sim at Scenario D's θd(0) on a free loopback address; stopped at teardown.
+
+    Indirect parameter: the simulator's speed (fraction of real time, default 1).
+    """
+    speed = float(getattr(request, "param", 1.0))
+    log_path = tmp_path / "franky-sim.log"
+    with open(log_path, "w") as fh:
+        popen = subprocess.Popen(
+            [sys.executable, "-m", "franka_bridge.sim", "--hostname", "auto", "--speed", str(speed)],
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+    proc = Proc("franky-sim", popen, log_path)
+    try:
+        proc.wait_output("franky-sim ready at", 120)
+        m = re.search(r"franky-sim ready at (\S+)", proc.output())
+        assert m is not None
+        yield FrankySim(m.group(1), proc)
+    finally:
+        proc.stop(timeout_s=20)
+
+
+def start_bridge(spawn: Callable[..., Proc], sim: FrankySim, hub: str, record: Path, *extra: str) -> Proc:
+    """`rabic bridge franka` on ``sim``, recording every cycle; waits until it serves."""
+    bridge = spawn(
+        "bridge",
+        "bridge", "franka", "--robot-ip", sim.ip, "--scene", "franky-sim", "--hub", hub,
+        "--record", str(record), *extra,
+    )  # fmt: skip
+    bridge.wait_output("bridge ready", 90)
+    return bridge
+
+
+def start_controller(spawn: Callable[..., Proc], hub: str) -> Proc:
+    """The unchanged controller service: RABIC, the paper's FR3 gains, Scenario D."""
+    return spawn(
+        "controller",
+        "controller", "--robot", ROBOT, "--controller", "rabic", "--scenario", "D",
+        "--scenario-start", "--hub", hub, "--meta-timeout", "90",
+    )  # fmt: skip
+
+
+def stop_bridge(bridge: Proc, record: Path) -> dict[str, np.ndarray]:
+    """SIGTERM (the bridge finishes cleanly) and load its record."""
+    assert bridge.stop(timeout_s=30) == 0, bridge.output()
+    with np.load(record) as data:
+        return {k: data[k] for k in data.files}
+
+
+def subscribe(session: zenoh.Session) -> tuple[Collector, Collector, list[Any]]:
+    states = Collector(lambda b: decode_state(b, 7))
+    health = Collector(decode_health)
+    subs = [session.declare_subscriber(KEYS.state, states), session.declare_subscriber(KEYS.health, health)]
+    return states, health, subs
+
+
+def last_health(
+    health: Collector, pred: Callable[[HealthMsg], bool], timeout_s: float, what: str
+) -> HealthMsg:
+    return wait_for(lambda: next((h for h in reversed(health.snapshot()) if pred(h)), None), timeout_s, what)
+
+
+def robot_ok(replies: list[Any], verb: str) -> None:
+    robot = [r for r in replies if r.responder_id == ROBOT]
+    assert robot and robot[0].ok, f"{verb}: {replies}"
+
+
+def theta_d(t_s: np.ndarray) -> np.ndarray:
+    ev = paper_fr3_trajectory().evaluator()
+    out = np.zeros((t_s.size, 7))
+    for i, t in enumerate(t_s):
+        ev.evaluate(float(t))
+        out[i] = ev.q
+    return out
+
+
+def tracking_bound_rad() -> np.ndarray:
+    """The tracking bound |θd − q| ≤ 2 F_c / K_P per joint, derived for this plant.
+
+    RABIC with l ≈ 1 (the paper's 0.999) is, for slow motion, v ≈ (1 + k1 k2) ξ1 +
+    (k1 + k2)(ė + μ e) + τ̂ + ψ̂ sgn z: a static error e gives at once the torque K_P e with
+    K_P = μ (k1 + k2) + 1 + k1 k2, and the integral / adaptive terms (μ∫e in ξ1, φ̂, ψ̂) only
+    grow in the direction that reduces a persisting error. The Scenario D sweep needs almost
+    no torque besides friction (θ̈d ≤ 0.07 rad/s², θ̇d ≤ 0.22 rad/s: inertia and damping
+    terms < 0.1 Nm), and franky-sim compensates gravity exactly but not the Coulomb
+    friction F_c, so a joint sticks until K_P |e| reaches F_c: |e| ≤ e* = F_c / K_P; after
+    breaking away it can overshoot zero error by at most the stuck error again (the
+    undamped case). Hence |θd − q| ≤ 2 e*. With tau_ext = 0 the reference model keeps
+    θr = θd, and a controller restart (aligned reference) starts from an error already
+    within the bound. Holds up to the test's miss limit add < 1 mrad at these speeds.
+    """
+    p = load_shipped("paper_fr3_rabic")
+    assert isinstance(p, RabicParams)
+    k1, k2, mu = (np.asarray(v, dtype=np.float64) for v in (p.k1, p.k2, p.mu))
+    k_p = mu * (k1 + k2) + 1.0 + k1 * k2
+    return 2.0 * FRICTION_Nm / k_p
+
+
+# --------------------------------------------------------------------------------------------
+class TestDriver:
+    """This process as a controller: answers every state, with good and bad commands."""
+
+    __test__ = False
+
+    def __init__(self, session: zenoh.Session, cid: str) -> None:
+        self.enc = CommandEncoder(cid, 7)
+        self.enc6 = CommandEncoder(cid, 6)
+        self.other = CommandEncoder("intruder", 7)
+        self.pub = session.declare_publisher(KEYS.command, express=True)
+        self.answered = 0
+        self.bad = dict.fromkeys(("malformed", "dof", "non_finite", "range", "lease", "future"), 0)
+        self.active = True
+        self.lock = threading.Lock()
+        self.seq = 0
+
+    def torque(self, n: int) -> np.ndarray:
+        tau = np.zeros(7)
+        if n < 300:
+            tau[0], tau[6] = 0.3, 0.05  # small and smooth
+        else:
+            tau[6] = 5000.0 if (n // 60) % 2 == 0 else -5000.0  # legal on the wire, absurd for a joint
+        return tau
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        if not self.active:
+            return
+        try:
+            msg: StateMsg = decode_state(sample.payload.to_bytes(), 7)
+        except Exception:
+            return
+        with self.lock:
+            n, s = self.answered, msg.seq
+            if n % 25 == 0:
+                self._bad(s)
+            self.pub.put(self.enc.encode(self.torque(n), s, self.seq))
+            self.seq += 1
+            self.answered = n + 1
+
+    def _bad(self, s: int) -> None:
+        put, b = self.pub.put, self.bad
+        put(b"\x92\x01\x02garbage")
+        b["malformed"] += 1
+        put(self.enc6.encode(np.zeros(6), s, self.seq))
+        b["dof"] += 1
+        put(self.enc.encode(np.array([math.nan, 0, 0, 0, 0, 0, 0]), s, self.seq))
+        put(self.enc.encode(np.array([0, 0, 0, 0, 0, 0, math.inf]), s, self.seq))
+        b["non_finite"] += 2
+        put(self.enc.encode(np.array([2e4, 0, 0, 0, 0, 0, 0]), s, self.seq))
+        b["range"] += 1
+        put(self.other.encode(np.full(7, 50.0), s, self.seq))
+        b["lease"] += 1
+        put(self.enc.encode(np.full(7, 50.0), s + 1000, self.seq))
+        b["future"] += 1
+
+
+def test_state_is_what_libfranka_reads_and_bad_commands_never_reach_it(
+    franky_sim: FrankySim, spawn: Callable[..., Proc], hub: str, zsession: zenoh.Session, tmp_path: Path
+) -> None:
+    record = tmp_path / "record.npz"
+    bridge = start_bridge(
+        spawn, franky_sim, hub, record, "--tau-ext", "robot", "--deadline-us", "900", "--miss-limit", "100000"
+    )
+    meta = fetch_meta(zsession, ROBOT, 30)
+    assert (meta.model, meta.scene, meta.dof, meta.gravity_compensated) == ("fr3", "franky-sim", 7, True)
+    np.testing.assert_array_equal(meta.tau_max_Nm, TAU_MAX)
+    states, health, subs = subscribe(zsession)
+    wait_for(lambda: len(states.snapshot()) > 100, 30, "idle states")
+    assert {m.state.mode for m in states.snapshot()} == {"idle"}
+
+    driver = TestDriver(zsession, "test-ctl")
+    subs.append(zsession.declare_subscriber(KEYS.state, driver))
+    robot_ok(control_request(zsession, ROBOT, "test-ctl", "claim"), "claim")
+    wait_for(lambda: driver.answered >= 900, 120, "900 states answered")
+    driver.active = False
+    robot_ok(control_request(zsession, ROBOT, "test-ctl", "release"), "release")
+    bridge.wait_output("safe stop (released) done", 60)
+    h = last_health(health, lambda h: all(h.rejected.get(r, 0) for r in driver.bad), 10, "rejections")
+    for sub in subs:
+        sub.undeclare()
+    rows = stop_bridge(bridge, record)
+    out = bridge.output()
+
+    # 1. The published state is libfranka's state, field by field, bit for bit.
+    index = {int(s): i for i, s in enumerate(rows["seq"])}
+    msgs = [m for m in states.snapshot() if m.seq in index]
+    assert len(msgs) > 500, len(msgs)
+    t0 = rows["robot_time_s"][0]
+    modes = set()
+    for m in msgs:
+        i, st = index[m.seq], m.state
+        np.testing.assert_array_equal(st.q_rad, rows["q"][i])
+        np.testing.assert_array_equal(st.dq_rad_per_s, rows["dq"][i])
+        np.testing.assert_array_equal(st.tau_measured_Nm, rows["tau_J"][i])
+        np.testing.assert_array_equal(st.tau_ext_Nm, rows["tau_ext_hat_filtered"][i])
+        np.testing.assert_array_equal(st.pose_ee, rows["O_T_EE"][i])
+        want_cmd = rows["tau_J_d"][i] if rows["in_motion"][i] else np.zeros(7)
+        np.testing.assert_array_equal(st.tau_cmd_Nm, want_cmd)
+        assert st.contact_force_N == pytest.approx(
+            float(np.linalg.norm(rows["O_F_ext_hat_K"][i][:3])), abs=1e-12
+        )
+        assert st.success_rate == rows["control_command_success_rate"][i]
+        assert st.time_s == pytest.approx(rows["robot_time_s"][i] - t0, abs=1e-9)
+        assert st.tick == round(st.time_s * 1000)
+        modes.add(st.mode)
+    assert modes <= {"idle", "move"} and "move" in modes
+    # franky-sim 1.0.4 copies tau_J (gravity included) into tau_ext_hat_filtered: the bridge says so
+    assert "tau_ext_hat_filtered equals tau_J" in out
+
+    # 2. Every bad command was rejected and counted by reason; none was applied.
+    for reason, sent in driver.bad.items():
+        assert 1 <= h.rejected.get(reason, 0) <= sent, (reason, h.rejected)
+    assert "torques guarded 0" in out  # nothing non-finite ever got past the decoder
+
+    # 3. What was written to libfranka: finite, within 87 / 12 Nm, at most 1000 Nm/s.
+    writes = np.isin(rows["action"], WRITES)
+    sent = rows["sent"][writes]
+    assert np.isfinite(sent).all()
+    assert (np.abs(sent) <= TAU_MAX).all()
+    starts = np.flatnonzero(rows["action"][writes] == CODE[Action.START])
+    assert starts.size == 1
+    assert (np.abs(sent[starts[0]]) <= STEP_MAX_Nm + 1e-12).all()  # a motion starts from zero
+    assert (np.abs(np.diff(sent[starts[0] :], axis=0)) <= STEP_MAX_Nm + 1e-9).all()
+    assert np.abs(rows["cmd"][:, 6]).max() == 5000.0
+    assert sent[:, 6].max() == 12.0 and sent[:, 6].min() == -12.0  # saturated, reached by ramping
+    # ... and what franky-sim received (its tau_J_d) is only ever one of those torques (the
+    # state carries it as float32 on the wire)
+    received = rows["tau_J_d"][rows["in_motion"]].astype(np.float32)
+    written = {tuple(row) for row in sent.astype(np.float32)} | {(0.0,) * 7}
+    assert all(tuple(row) in written for row in received)
+
+    # 4. The motion ended cleanly: pylibfranka, connecting directly, finds the robot idle where
+    # the bridge last saw it.
+    robot = pylibfranka.Robot(franky_sim.ip, pylibfranka.RealtimeConfig.kIgnore)
+    direct = robot.read_once()
+    assert direct.robot_mode == pylibfranka.RobotMode.Idle
+    np.testing.assert_allclose(direct.q, rows["q"][-1], atol=2e-3)
+    np.testing.assert_allclose(direct.O_T_EE, rows["O_T_EE"][-1], atol=2e-3)
+    del robot
+
+
+# --------------------------------------------------------------------------------------------
+SIM_SPEED = 0.5
+"""franky-sim steps in Python; at full speed it takes a whole core of this 2-core machine and
+starves the controller (round trips past the deadline). At half speed its clock still
+advances 1 ms per state and the deadline is still 900 µs after each state."""
+MISS_LIMIT = 300  # tolerates this machine's scheduling stalls; a real FR3 run keeps the default 20
+TRACK_S = 8.0
+RESUME_S = 4.0
+
+
+def state_time(states: Collector) -> float:
+    last = states.last()
+    return float(last.state.time_s) if last is not None else -1.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("franky_sim", [SIM_SPEED], indirect=True)
+def test_rabic_tracks_scenario_d_then_holds_damps_stops_and_resumes_without_a_jump(
+    franky_sim: FrankySim, spawn: Callable[..., Proc], hub: str, zsession: zenoh.Session, tmp_path: Path
+) -> None:
+    record = tmp_path / "record.npz"
+    bridge = start_bridge(
+        spawn, franky_sim, hub, record,
+        "--tau-ext", "zero", "--deadline-us", "900", "--miss-limit", str(MISS_LIMIT),
+    )  # fmt: skip
+    states, health, subs = subscribe(zsession)
+    ctl = start_controller(spawn, hub)
+    bridge.wait_output("torque control started", 90)
+    t_start = state_time(states)
+    wait_for(lambda: state_time(states) >= t_start + TRACK_S, 120, f"{TRACK_S} s of tracking")
+
+    ctl.signal(signal.SIGKILL)  # the controller goes away without releasing anything
+    h = last_health(health, lambda h: h.reflex_reason == REFLEX_COMMUNICATION, 60, "the reflex")
+    assert h.mode == "reflex" and h.consecutive_misses_max >= MISS_LIMIT
+    bridge.wait_output(f"safe stop ({REFLEX_COMMUNICATION}) done", 60)
+    last_health(health, lambda h: h.lease_holder == "", 30, "the lease to lapse")
+
+    ctl2 = start_controller(spawn, hub)
+    ctl2.wait_output("controller 'rabic@fr3'", 90)
+    wait_for(lambda: states.last().state.mode == "reflex", 5, "reflex held until recover")
+    robot_ok(control_request(zsession, ROBOT, "test", "recover"), "recover")
+    wait_for(lambda: bridge.output().count("torque control started") == 2, 60, "the motion to resume")
+    t_resume = state_time(states)
+    wait_for(lambda: state_time(states) >= t_resume + RESUME_S, 120, f"{RESUME_S} s after resuming")
+    assert ctl2.stop(timeout_s=30) == 0  # releases the lease: damped, finished, idle
+    bridge.wait_output("safe stop (released) done", 60)
+    for sub in subs:
+        sub.undeclare()
+    rows = stop_bridge(bridge, record)
+
+    t = rows["robot_time_s"] - rows["robot_time_s"][0]
+    phase, action, outcome = rows["phase"], rows["action"], rows["outcome"]
+    starts = np.flatnonzero(action == CODE[Action.START])
+    finishes = np.flatnonzero(action == CODE[Action.FINISH])
+    assert starts.size == 2 and finishes.size == 2, (starts, finishes)
+
+    # 1. Tracking: from the first start to the kill, within the derived bound on every joint.
+    hits = np.flatnonzero(outcome == OUTCOME_HIT)
+    last_hit = int(hits[hits < finishes[0]][-1])
+    run1 = np.arange(starts[0], last_hit + 1)
+    np.testing.assert_allclose(rows["q"][starts[0]], SCENARIO_D_Q0_rad, atol=1e-3)  # started at θd(0)
+    err = np.abs(theta_d(t[run1]) - rows["q"][run1])
+    bound = tracking_bound_rad()
+    assert t[last_hit] - t[starts[0]] >= TRACK_S - 0.5
+    assert (err.max(axis=0) <= bound).all(), f"max |θd − q| {err.max(axis=0)} > bound {bound}"
+    assert np.abs(rows["q"][run1, 0]).max() > 0.2  # joint 1 really swept
+
+    # 2. Killed: the last torque is held for MISS_LIMIT − 1 cycles, then damping, then finished.
+    hold = np.arange(last_hit + 1, last_hit + MISS_LIMIT)
+    assert (outcome[hold] == OUTCOME_MISS).all()
+    np.testing.assert_array_equal(rows["sent"][hold], np.broadcast_to(rows["sent"][last_hit], (hold.size, 7)))
+    damp = np.arange(last_hit + MISS_LIMIT, finishes[0] + 1)
+    assert (phase[damp[:-1]] == CODE[Phase.STOPPING]).all() and phase[finishes[0]] == CODE[Phase.HALTED]
+    prev = rows["sent"][damp[0] - 1]
+    for k in damp:  # tau = -D dq, through the 87/12 Nm and 1 Nm-per-cycle limits
+        lo = np.maximum(prev - STEP_MAX_Nm, -TAU_MAX)
+        hi = np.minimum(prev + STEP_MAX_Nm, TAU_MAX)
+        prev = np.minimum(np.maximum(-D * rows["dq"][k], lo), hi)
+        np.testing.assert_allclose(rows["sent"][k], prev, rtol=0, atol=1e-12)
+    dq_end = np.abs(rows["dq"][finishes[0]]).max()
+    assert dq_end < 0.02 or t[finishes[0]] - t[damp[0]] <= 1.0 + 0.01  # still, or the damp time
+    halted = np.arange(finishes[0] + 1, starts[1])
+    assert (action[halted] == CODE[Action.READ]).all() and (phase[halted] == CODE[Phase.HALTED]).all()
+    assert (rows["robot_mode"][halted[5:]] == int(pylibfranka.RobotMode.Idle)).all()  # motion over
+
+    # 3. Resumed without a torque jump: the restarted controller begins at the robot's state, so
+    # its commands need no clipping (the bridge's rate limiter had nothing to do) ...
+    resumed = np.arange(starts[1], starts[1] + 300)
+    answered = resumed[(outcome[resumed] == OUTCOME_HIT) | (resumed == starts[1])]
+    assert answered.size > 100
+    np.testing.assert_array_equal(rows["sent"][answered], rows["cmd"][answered])
+    assert (np.abs(rows["cmd"][starts[1]]) <= STEP_MAX_Nm).all()
+    # ... the measured joint torque (gravity included) moves by less than it does while tracking ...
+    dtau = np.abs(np.diff(rows["tau_J"], axis=0))
+    around = np.arange(starts[1] - 20, starts[1] + 300)
+    assert dtau[around].max() <= max(0.5, 2.0 * dtau[run1[1000:]].max()), dtau[around].max(axis=0)
+    # ... and it tracks again: joint 1 gets back within the bound.
+    run2 = np.arange(starts[1], finishes[1])
+    late = run2[t[run2] >= t[starts[1]] + RESUME_S - 1.0]
+    err2 = np.abs(theta_d(t[late]) - rows["q"][late])
+    assert (err2.max(axis=0) <= bound).all(), f"after resuming: {err2.max(axis=0)} > {bound}"
+
+
+# --------------------------------------------------------------------------------------------
+def test_a_lost_robot_is_reported_and_recover_reconnects(
+    franky_sim: FrankySim, spawn: Callable[..., Proc], hub: str, zsession: zenoh.Session, tmp_path: Path
+) -> None:
+    bridge = start_bridge(spawn, franky_sim, hub, tmp_path / "record.npz", "--tau-ext", "zero")
+    states, health, subs = subscribe(zsession)
+    wait_for(lambda: len(states.snapshot()) > 50, 30, "states")
+    franky_sim.proc.signal(signal.SIGSTOP)  # the robot falls silent (cable pulled)
+    try:
+        h = last_health(health, lambda h: h.reflex_reason == "connection_lost", 30, "the loss in health")
+        assert h.reflex and h.mode == "reflex"
+        bridge.wait_output("Last states:", 5)
+        assert "UDP receive: Timeout" in bridge.output()
+    finally:
+        franky_sim.proc.signal(signal.SIGCONT)
+    seq_lost = states.last().seq
+    time.sleep(0.5)
+    robot_ok(control_request(zsession, ROBOT, "test", "recover"), "recover")
+    bridge.wait_output("reconnected to the robot", 30)
+    wait_for(lambda: states.last().seq > seq_lost + 50, 30, "states again")
+    new = [m for m in states.snapshot() if m.seq > seq_lost]
+    assert {m.state.mode for m in new[-20:]} == {"idle"}
+    last_health(health, lambda h: not h.reflex, 10, "the reflex cleared")
+    for sub in subs:
+        sub.undeclare()
+    assert bridge.stop(timeout_s=30) == 0
