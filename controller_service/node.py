@@ -50,6 +50,8 @@ from rabic_contract.rt import CpuLatencyRequest, lock_memory, make_process_realt
 
 log = logging.getLogger("rabic.controller")
 
+_SAFE_STOP = (MODE_REFLEX, MODE_ESTOP)
+
 StateHook = Callable[[StateMsg, Controller], None]
 
 
@@ -306,7 +308,7 @@ class ControllerNode:
                 self._first
                 or self.stale
                 or st.time_s < self._last_time
-                or (st.mode == MODE_MOVE and self._last_mode in (MODE_REFLEX, MODE_ESTOP))
+                or (self._last_mode in _SAFE_STOP and st.mode not in _SAFE_STOP)  # recovered
             )
             if self._pending_switch:
                 self.active, self._pending_switch = self._pending_switch, ""

@@ -12,6 +12,7 @@ everything here is timed on the robot's clock (``time_s``) or on events, not on 
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 import signal
@@ -31,12 +32,19 @@ import zenoh
 from controller_service.node import control_request, fetch_meta
 from controller_service.params import RabicParams, load_shipped
 from controller_service.trajectories import paper_fr3_trajectory
+from franka_bridge.bridge import FrankaBridge
+from franka_bridge.config import BridgeConfig
+from franka_bridge.franka_backend import RobotFault, fr3_meta
 from franka_bridge.record import ACTION_CODES, OUTCOME_HIT, OUTCOME_MISS, PHASE_CODES
-from franka_bridge.sim import SCENARIO_D_Q0_rad
+from franka_bridge.sim import SCENARIO_D_Q0_rad, random_loopback_addresses
 from franka_bridge.supervisor import Action, Phase
 from rabic_contract.codec import CommandEncoder, decode_health, decode_state
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import REFLEX_COMMUNICATION, HealthMsg, StateMsg
+from rabic_contract.robot import RobotState
+from rabic_contract.zenoh_config import ZenohOptions, open_session
+from robot_emulator.endpoint import RobotEndpoint
+from robot_emulator.lease import CommandLease
 from tests.integration.conftest import Collector, Proc, wait_for
 
 pylibfranka = pytest.importorskip("pylibfranka", reason="the bridge needs pylibfranka (test extra)")
@@ -49,7 +57,6 @@ KEYS = RobotKeys.for_robot(ROBOT)
 TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
 STEP_MAX_Nm = 1000.0 * 0.001  # 1000 Nm/s over one 1 ms cycle
 D = np.array([10.0, 10.0, 10.0, 10.0, 4.0, 4.0, 2.0])  # the bridge's default damping
-CODE = {**{a: ACTION_CODES[a] for a in Action}, **{p: PHASE_CODES[p] for p in Phase}}
 WRITES = (ACTION_CODES[Action.START], ACTION_CODES[Action.SEND], ACTION_CODES[Action.FINISH])
 # franky-sim's MuJoCo FR3 uses the published Coulomb friction (frictionloss), which it does
 # not compensate (a real FR3 adds its own friction compensation).
@@ -94,7 +101,7 @@ def start_bridge(spawn: Callable[..., Proc], sim: FrankySim, hub: str, record: P
     bridge = spawn(
         "bridge",
         "bridge", "franka", "--robot-ip", sim.ip, "--scene", "franky-sim", "--hub", hub,
-        "--record", str(record), *extra,
+        "--record", str(record), "--record-cycles", "60000", *extra,
     )  # fmt: skip
     bridge.wait_output("bridge ready", 90)
     return bridge
@@ -109,9 +116,11 @@ def start_controller(spawn: Callable[..., Proc], hub: str) -> Proc:
     )  # fmt: skip
 
 
-def stop_bridge(bridge: Proc, record: Path) -> dict[str, np.ndarray]:
-    """SIGTERM (the bridge finishes cleanly) and load its record."""
-    assert bridge.stop(timeout_s=30) == 0, bridge.output()
+def stop_bridge(bridge: Proc, record: Path, sig: int | None = signal.SIGTERM) -> dict[str, np.ndarray]:
+    """Signal the bridge (None: it was already), wait for its clean exit, load its record."""
+    if sig is not None:
+        bridge.signal(sig)
+    assert bridge.popen.wait(timeout=60) == 0, bridge.output()
     with np.load(record) as data:
         return {k: data[k] for k in data.files}
 
@@ -143,26 +152,44 @@ def theta_d(t_s: np.ndarray) -> np.ndarray:
     return out
 
 
-def tracking_bound_rad() -> np.ndarray:
-    """The tracking bound |θd − q| ≤ 2 F_c / K_P per joint, derived for this plant.
+def stick_error_rad() -> np.ndarray:
+    """e* = F_c / K_P per joint: the error at which RABIC's torque reaches Coulomb friction.
 
     RABIC with l ≈ 1 (the paper's 0.999) is, for slow motion, v ≈ (1 + k1 k2) ξ1 +
     (k1 + k2)(ė + μ e) + τ̂ + ψ̂ sgn z: a static error e gives at once the torque K_P e with
-    K_P = μ (k1 + k2) + 1 + k1 k2, and the integral / adaptive terms (μ∫e in ξ1, φ̂, ψ̂) only
+    K_P = μ (k1 + k2) + 1 + k1 k2; the integral and adaptive terms (μ∫e in ξ1, φ̂, ψ̂) only
     grow in the direction that reduces a persisting error. The Scenario D sweep needs almost
-    no torque besides friction (θ̈d ≤ 0.07 rad/s², θ̇d ≤ 0.22 rad/s: inertia and damping
-    terms < 0.1 Nm), and franky-sim compensates gravity exactly but not the Coulomb
-    friction F_c, so a joint sticks until K_P |e| reaches F_c: |e| ≤ e* = F_c / K_P; after
-    breaking away it can overshoot zero error by at most the stuck error again (the
-    undamped case). Hence |θd − q| ≤ 2 e*. With tau_ext = 0 the reference model keeps
-    θr = θd, and a controller restart (aligned reference) starts from an error already
-    within the bound. Holds up to the test's miss limit add < 1 mrad at these speeds.
+    no torque besides friction (θ̈d ≤ 0.07 rad/s², θ̇d ≤ 0.22 rad/s: inertia and viscous terms
+    < 0.1 Nm), and franky-sim compensates gravity exactly but not the Coulomb friction F_c
+    (its MuJoCo model has the published frictionloss), so a joint sticks until K_P |e|
+    reaches F_c.
     """
     p = load_shipped("paper_fr3_rabic")
     assert isinstance(p, RabicParams)
     k1, k2, mu = (np.asarray(v, dtype=np.float64) for v in (p.k1, p.k2, p.mu))
-    k_p = mu * (k1 + k2) + 1.0 + k1 * k2
-    return 2.0 * FRICTION_Nm / k_p
+    return FRICTION_Nm / (mu * (k1 + k2) + 1.0 + k1 * k2)
+
+
+def tracking_bound_rad(t_s: np.ndarray, fresh: np.ndarray) -> tuple[np.ndarray, float]:
+    """The bound on |θd − q| over a run at robot times ``t_s`` with a fresh command at the
+    rows ``fresh``; returns (bound per joint [rad], the longest hold [s]).
+
+    Stuck, a joint lags by at most e* (:func:`stick_error_rad`); after breaking away it
+    overshoots zero error by at most the stuck error again (the undamped case): 2 e*. While
+    the robot runs on a held torque - misses, or robot cycles the bridge did not read - the
+    loop is open: the lag grows by at most the distance the desired motion covers, θ̇d,max
+    times the longest hold T (counted for every joint, since joint 1's slips drive the
+    others through the arm's inertia), and is again at most doubled by the overshoot. With
+    tau_ext = 0 the reference model keeps θr = θd; a controller restart (aligned reference)
+    starts from an error already within the bound and relaxes without overshoot.
+    """
+    hold_s = float(np.diff(t_s[fresh]).max()) if fresh.size > 1 else float(t_s[-1] - t_s[0])
+    ev = paper_fr3_trajectory().evaluator()
+    speed = 0.0
+    for t in t_s[:: max(1, t_s.size // 2000)]:
+        ev.evaluate(float(t))
+        speed = max(speed, float(np.abs(ev.dq).max()))
+    return 2.0 * (stick_error_rad() + speed * hold_s), hold_s
 
 
 # --------------------------------------------------------------------------------------------
@@ -276,8 +303,8 @@ def test_state_is_what_libfranka_reads_and_bad_commands_never_reach_it(
     assert "tau_ext_hat_filtered equals tau_J" in out
 
     # 2. Every bad command was rejected and counted by reason; none was applied.
-    for reason, sent in driver.bad.items():
-        assert 1 <= h.rejected.get(reason, 0) <= sent, (reason, h.rejected)
+    for reason, n_sent in driver.bad.items():
+        assert 1 <= h.rejected.get(reason, 0) <= n_sent, (reason, h.rejected)
     assert "torques guarded 0" in out  # nothing non-finite ever got past the decoder
 
     # 3. What was written to libfranka: finite, within 87 / 12 Nm, at most 1000 Nm/s.
@@ -285,7 +312,7 @@ def test_state_is_what_libfranka_reads_and_bad_commands_never_reach_it(
     sent = rows["sent"][writes]
     assert np.isfinite(sent).all()
     assert (np.abs(sent) <= TAU_MAX).all()
-    starts = np.flatnonzero(rows["action"][writes] == CODE[Action.START])
+    starts = np.flatnonzero(rows["action"][writes] == ACTION_CODES[Action.START])
     assert starts.size == 1
     assert (np.abs(sent[starts[0]]) <= STEP_MAX_Nm + 1e-12).all()  # a motion starts from zero
     assert (np.abs(np.diff(sent[starts[0] :], axis=0)) <= STEP_MAX_Nm + 1e-9).all()
@@ -335,6 +362,7 @@ def test_rabic_tracks_scenario_d_then_holds_damps_stops_and_resumes_without_a_ju
     states, health, subs = subscribe(zsession)
     ctl = start_controller(spawn, hub)
     bridge.wait_output("torque control started", 90)
+    wait_for(lambda: states.last() is not None, 10, "states")
     t_start = state_time(states)
     wait_for(lambda: state_time(states) >= t_start + TRACK_S, 120, f"{TRACK_S} s of tracking")
 
@@ -351,16 +379,18 @@ def test_rabic_tracks_scenario_d_then_holds_damps_stops_and_resumes_without_a_ju
     wait_for(lambda: bridge.output().count("torque control started") == 2, 60, "the motion to resume")
     t_resume = state_time(states)
     wait_for(lambda: state_time(states) >= t_resume + RESUME_S, 120, f"{RESUME_S} s after resuming")
-    assert ctl2.stop(timeout_s=30) == 0  # releases the lease: damped, finished, idle
-    bridge.wait_output("safe stop (released) done", 60)
+    bridge.signal(signal.SIGINT)  # Ctrl-C while the controller drives: damped, finished, exit 0
+    bridge.wait_output("safe stop (shutdown) done", 60)
     for sub in subs:
         sub.undeclare()
-    rows = stop_bridge(bridge, record)
+    rows = stop_bridge(bridge, record, sig=None)
+    direct = pylibfranka.Robot(franky_sim.ip, pylibfranka.RealtimeConfig.kIgnore).read_once()
+    assert direct.robot_mode == pylibfranka.RobotMode.Idle  # the motion was finished, not cut
 
     t = rows["robot_time_s"] - rows["robot_time_s"][0]
     phase, action, outcome = rows["phase"], rows["action"], rows["outcome"]
-    starts = np.flatnonzero(action == CODE[Action.START])
-    finishes = np.flatnonzero(action == CODE[Action.FINISH])
+    starts = np.flatnonzero(action == ACTION_CODES[Action.START])
+    finishes = np.flatnonzero(action == ACTION_CODES[Action.FINISH])
     assert starts.size == 2 and finishes.size == 2, (starts, finishes)
 
     # 1. Tracking: from the first start to the kill, within the derived bound on every joint.
@@ -369,9 +399,10 @@ def test_rabic_tracks_scenario_d_then_holds_damps_stops_and_resumes_without_a_ju
     run1 = np.arange(starts[0], last_hit + 1)
     np.testing.assert_allclose(rows["q"][starts[0]], SCENARIO_D_Q0_rad, atol=1e-3)  # started at θd(0)
     err = np.abs(theta_d(t[run1]) - rows["q"][run1])
-    bound = tracking_bound_rad()
+    fresh1 = np.flatnonzero(outcome[run1] == OUTCOME_HIT)
+    bound, hold_s = tracking_bound_rad(t[run1], fresh1)
     assert t[last_hit] - t[starts[0]] >= TRACK_S - 0.5
-    assert (err.max(axis=0) <= bound).all(), f"max |θd − q| {err.max(axis=0)} > bound {bound}"
+    assert (err.max(axis=0) <= bound).all(), f"max |θd − q| {err.max(axis=0)} > {bound} (hold {hold_s} s)"
     assert np.abs(rows["q"][run1, 0]).max() > 0.2  # joint 1 really swept
 
     # 2. Killed: the last torque is held for MISS_LIMIT − 1 cycles, then damping, then finished.
@@ -379,7 +410,8 @@ def test_rabic_tracks_scenario_d_then_holds_damps_stops_and_resumes_without_a_ju
     assert (outcome[hold] == OUTCOME_MISS).all()
     np.testing.assert_array_equal(rows["sent"][hold], np.broadcast_to(rows["sent"][last_hit], (hold.size, 7)))
     damp = np.arange(last_hit + MISS_LIMIT, finishes[0] + 1)
-    assert (phase[damp[:-1]] == CODE[Phase.STOPPING]).all() and phase[finishes[0]] == CODE[Phase.HALTED]
+    assert (phase[damp[:-1]] == PHASE_CODES[Phase.STOPPING]).all()
+    assert phase[finishes[0]] == PHASE_CODES[Phase.HALTED]
     prev = rows["sent"][damp[0] - 1]
     for k in damp:  # tau = -D dq, through the 87/12 Nm and 1 Nm-per-cycle limits
         lo = np.maximum(prev - STEP_MAX_Nm, -TAU_MAX)
@@ -388,9 +420,11 @@ def test_rabic_tracks_scenario_d_then_holds_damps_stops_and_resumes_without_a_ju
         np.testing.assert_allclose(rows["sent"][k], prev, rtol=0, atol=1e-12)
     dq_end = np.abs(rows["dq"][finishes[0]]).max()
     assert dq_end < 0.02 or t[finishes[0]] - t[damp[0]] <= 1.0 + 0.01  # still, or the damp time
-    halted = np.arange(finishes[0] + 1, starts[1])
-    assert (action[halted] == CODE[Action.READ]).all() and (phase[halted] == CODE[Phase.HALTED]).all()
-    assert (rows["robot_mode"][halted[5:]] == int(pylibfranka.RobotMode.Idle)).all()  # motion over
+    between = np.arange(finishes[0] + 1, starts[1])  # halted until recover, then idle until a command
+    assert (action[between] == ACTION_CODES[Action.READ]).all()
+    n_halted = int((phase[between] == PHASE_CODES[Phase.HALTED]).sum())
+    assert n_halted > 100 and (phase[between[n_halted:]] == PHASE_CODES[Phase.IDLE]).all()
+    assert (rows["robot_mode"][between[5:]] == int(pylibfranka.RobotMode.Idle)).all()  # motion over
 
     # 3. Resumed without a torque jump: the restarted controller begins at the robot's state, so
     # its commands need no clipping (the bridge's rate limiter had nothing to do) ...
@@ -403,11 +437,13 @@ def test_rabic_tracks_scenario_d_then_holds_damps_stops_and_resumes_without_a_ju
     dtau = np.abs(np.diff(rows["tau_J"], axis=0))
     around = np.arange(starts[1] - 20, starts[1] + 300)
     assert dtau[around].max() <= max(0.5, 2.0 * dtau[run1[1000:]].max()), dtau[around].max(axis=0)
+    assert phase[finishes[1]] == PHASE_CODES[Phase.DONE]  # the Ctrl-C stop
     # ... and it tracks again: joint 1 gets back within the bound.
     run2 = np.arange(starts[1], finishes[1])
     late = run2[t[run2] >= t[starts[1]] + RESUME_S - 1.0]
     err2 = np.abs(theta_d(t[late]) - rows["q"][late])
-    assert (err2.max(axis=0) <= bound).all(), f"after resuming: {err2.max(axis=0)} > {bound}"
+    bound2, hold2_s = tracking_bound_rad(t[late], np.flatnonzero(outcome[late] == OUTCOME_HIT))
+    assert (err2.max(axis=0) <= bound2).all(), f"after resuming: {err2.max(axis=0)} > {bound2} ({hold2_s} s)"
 
 
 # --------------------------------------------------------------------------------------------
@@ -435,4 +471,150 @@ def test_a_lost_robot_is_reported_and_recover_reconnects(
     last_health(health, lambda h: not h.reflex, 10, "the reflex cleared")
     for sub in subs:
         sub.undeclare()
-    assert bridge.stop(timeout_s=30) == 0
+    stop_bridge(bridge, tmp_path / "record.npz")
+
+
+# --------------------------------------------------------------------------------------------
+class ScriptedRobot:
+    """The robot side of the loop, scripted: paced at 1 kHz like libfranka, and raising a
+    libfranka reflex on request - franky-sim never produces one. Everything else in this
+    test is real (the bridge loop, its endpoint, Zenoh, the control verbs)."""
+
+    def __init__(self) -> None:
+        self.meta = fr3_meta(ROBOT, "scripted")
+        self.state = RobotState(dof=7)
+        self.state.q_rad[:] = SCENARIO_D_Q0_rad
+        self.raw = None
+        self.robot_mode = "idle"
+        self.robot_time_s = 0.0
+        self.robot_dt_s = 0.001
+        self.motion = False
+        self.starts = 0
+        self.recovers = 0
+        self.fail_at_s: float | None = None
+        self._next_ns = time.monotonic_ns()
+
+    @property
+    def in_motion(self) -> bool:
+        return self.motion
+
+    def read(self) -> RobotState:
+        self._next_ns += 1_000_000
+        delay = self._next_ns - time.monotonic_ns()
+        if delay > 0:
+            time.sleep(delay * 1e-9)
+        self.robot_time_s += 0.001
+        if self.motion and self.fail_at_s is not None and self.robot_time_s >= self.fail_at_s:
+            self.motion, self.robot_mode, self.fail_at_s = False, "reflex", None
+            raise RobotFault("joint_velocity_violation", "libfranka: motion aborted by reflex!")
+        return self.state
+
+    def start(self) -> None:
+        if self.robot_mode == "reflex":
+            raise RobotFault("reflex", "libfranka: cannot start a motion in reflex mode")
+        self.motion = True
+        self.starts += 1
+
+    def write(self, tau_Nm: np.ndarray, *, finish: bool = False) -> None:
+        self.state.tau_cmd_Nm[:] = tau_Nm
+        if finish:
+            self.motion = False
+
+    def abort(self) -> None:
+        self.motion = False
+
+    def recover(self) -> None:
+        self.recovers += 1
+        self.robot_mode = "idle"
+
+    def connect(self) -> None:
+        pass
+
+    def errors(self) -> str:
+        return "joint_velocity_violation" if self.robot_mode == "reflex" else ""
+
+
+def test_a_libfranka_reflex_is_reported_and_recovered_only_when_asked(
+    hub: str, zsession: zenoh.Session, caplog: pytest.LogCaptureFixture
+) -> None:
+    caplog.set_level(logging.INFO, logger="rabic.bridge")
+    robot = ScriptedRobot()
+    cfg = BridgeConfig(robot_ip="scripted", deadline_us=900, miss_limit=100_000)
+    session = open_session(ZenohOptions(hub=True, hub_endpoint=hub))
+    endpoint = RobotEndpoint(session, robot.meta, CommandLease())
+    bridge = FrankaBridge(robot, endpoint, cfg)
+    thread = threading.Thread(target=bridge.run, name="bridge", daemon=True)
+    thread.start()
+    enc = CommandEncoder("test-ctl", 7)
+    pub = zsession.declare_publisher(KEYS.command, express=True)
+
+    def answer(sample: zenoh.Sample) -> None:
+        msg = decode_state(sample.payload.to_bytes(), 7)
+        pub.put(enc.encode(np.full(7, 0.2), msg.seq, msg.seq))
+
+    states, health, subs = subscribe(zsession)
+    subs.append(zsession.declare_subscriber(KEYS.state, answer))
+    try:
+        assert fetch_meta(zsession, ROBOT, 10).scene == "scripted"  # the session has met the hub
+        robot_ok(control_request(zsession, ROBOT, "test-ctl", "claim"), "claim")
+        wait_for(lambda: robot.starts == 1, 10, "the motion to start")
+        robot.fail_at_s = robot.robot_time_s + 0.2
+        h = last_health(health, lambda h: h.reflex_reason == "joint_velocity_violation", 10, "the reflex")
+        assert h.reflex and h.mode == "reflex" and h.lease_holder == "test-ctl"
+        assert any("robot fault (joint_velocity_violation" in r.getMessage() for r in caplog.records)
+        assert any("Last states:\n  t=" in r.getMessage() for r in caplog.records)
+        t_fault = robot.robot_time_s
+        wait_for(lambda: robot.robot_time_s > t_fault + 0.3, 5, "0.3 s in the reflex")
+        assert robot.recovers == 0 and robot.starts == 1  # no automatic recovery, no restart
+        assert states.last().state.mode == "reflex"
+
+        robot_ok(control_request(zsession, ROBOT, "test", "recover"), "recover")
+        wait_for(lambda: robot.starts == 2, 10, "the motion to start again")
+        assert robot.recovers == 1  # libfranka's automatic_error_recovery, once, when asked
+        wait_for(lambda: states.last().state.mode == "move", 5, "move")
+
+        # an e-stop is the bridge's own safe stop: no libfranka recovery needed afterwards
+        robot_ok(control_request(zsession, ROBOT, "test", "estop"), "estop")
+        h = last_health(health, lambda h: h.mode == "estop" and h.reflex_reason == "estop", 10, "e-stop")
+        wait_for(lambda: not robot.motion, 5, "the motion to finish")
+        robot_ok(control_request(zsession, ROBOT, "test", "recover"), "recover")
+        wait_for(lambda: robot.starts == 3, 10, "the motion after the e-stop")
+        assert robot.recovers == 1
+
+        # restart_scenario: the clock and the counters start over, the motion goes on
+        t_before, before = states.last().state.time_s, health.last()
+        robot_ok(control_request(zsession, ROBOT, "test", "restart_scenario"), "restart_scenario")
+        wait_for(lambda: states.last().state.time_s < t_before - 0.1, 5, "time_s to restart")
+        h = last_health(
+            health, lambda h: h.seq > before.seq and h.cycles < before.cycles, 5, "counters reset"
+        )
+        assert not h.reflex and h.mode == "move" and robot.motion
+    finally:
+        for sub in subs:
+            sub.undeclare()
+        bridge.stop()
+        thread.join(timeout=10)
+        endpoint.close()
+        session.close()
+    assert not thread.is_alive()
+    assert not robot.motion  # the stop finished the motion
+
+
+def test_no_robot_at_the_address_is_a_clear_error(spawn: Callable[..., Proc], hub: str) -> None:
+    address = next(random_loopback_addresses())  # nothing listens on its port 1337
+    bridge = spawn("bridge", "bridge", "franka", "--robot-ip", address, "--hub", hub)
+    assert bridge.popen.wait(timeout=60) == 2
+    assert f"no FR3 at {address}" in bridge.output() and "FCI" in bridge.output()
+
+
+@pytest.mark.skipif(Path("/sys/kernel/realtime").exists(), reason="this kernel has real-time capabilities")
+def test_enforcing_real_time_on_a_kernel_without_it_fails_and_says_how_to_fall_back(
+    franky_sim: FrankySim, spawn: Callable[..., Proc], hub: str
+) -> None:
+    bridge = spawn(
+        "bridge",
+        "bridge", "franka", "--robot-ip", franky_sim.ip, "--realtime-config", "enforce", "--hub", hub,
+    )  # fmt: skip
+    assert bridge.popen.wait(timeout=60) == 2
+    out = bridge.output()
+    assert "refused RealtimeConfig.kEnforce" in out and "--realtime-config ignore" in out

@@ -1,0 +1,324 @@
+"""Benchmark: bridge + Zenoh + controller process vs the same controller in the bridge process.
+
+``python -m franka_bridge.bench [--seconds 20] [--json FILE]`` starts franky-sim on a free
+loopback address and runs, in the same run and on the same simulator:
+
+1. ``zenoh``: ``rabic bridge franka`` and ``rabic controller --scenario D`` as separate
+   processes, talking over Zenoh (the deployment path);
+2. ``inproc``: the bridge loop in this process with the same RABIC controller (the paper's
+   FR3 gains, Scenario D trajectory) computed inside the loop - no Zenoh in the command
+   path (states are still published, so the bridge's own work is the same).
+
+Figures per run, from the bridge's cycle record: round trip = state read from libfranka
+→ command ready (µs percentiles, in-time commands; the part spent converting and
+publishing the state is given apart), the bridge's deadline success rate (commands in time /
+cycles in motion), misses, the longest run of misses, robot cycles lost (the robot's
+clock advanced more than 1 ms between two reads), libfranka's
+``control_command_success_rate`` (franky-sim reports a constant 1.0), and the tracking
+error to θd. This module wires a controller to a robot in one process, so it is roof code
+(like the CLI and the scenario runner): the bridge itself never imports the controller.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from franka_bridge.config import TAU_EXT_ZERO, BridgeConfig
+from franka_bridge.record import ACTION_CODES, OUTCOME_HIT, OUTCOME_MISS, PHASE_CODES, CycleRecord
+from franka_bridge.supervisor import Action, Phase
+from rabic_contract.robot import RobotState
+from rabic_contract.zenoh_config import ZenohOptions
+
+log = logging.getLogger("rabic.bench")
+
+FloatArray = np.ndarray
+
+
+class InprocCommands:
+    """The controller computed inside the bridge loop (the in-process command source).
+
+    A command computed after the deadline counts as a miss, as a late Zenoh command does.
+    """
+
+    def __init__(self, controller: Any, *, align_first: bool = False) -> None:
+        self.controller = controller
+        self.align_first = align_first
+        self._first = True
+        self._last_time = -1.0
+
+    def driver(self) -> str:
+        """Always driving."""
+        return "inproc"
+
+    def wait(self, seq: int, state: RobotState, deadline_ns: int) -> tuple[FloatArray, int] | None:
+        """Compute the torque for ``state``; None if it took past the deadline."""
+        del seq
+        ctrl = self.controller
+        st = state
+        if self._first or st.time_s < self._last_time:
+            ctrl.reset(
+                st.time_s,
+                st.q_rad,
+                st.dq_rad_per_s,
+                st.tau_cmd_Nm,
+                align_reference=self.align_first if self._first else True,
+            )
+            self._first = False
+        self._last_time = st.time_s
+        tau = ctrl.compute(st.time_s, st.q_rad, st.dq_rad_per_s, st.tau_ext_Nm)
+        now = time.monotonic_ns()
+        return (tau, now) if now <= deadline_ns else None
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _rabic(*args: str) -> list[str]:
+    return [sys.executable, "-m", "rabic_cli.main", *args]
+
+
+class _Proc:
+    def __init__(self, name: str, argv: list[str], workdir: Path) -> None:
+        self.name = name
+        self.log_path = workdir / f"{name}.log"
+        with open(self.log_path, "w") as fh:
+            self.popen = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, text=True)
+
+    def output(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def wait_for(self, pattern: str, timeout_s: float) -> re.Match[str]:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            m = re.search(pattern, self.output())
+            if m:
+                return m
+            if self.popen.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"{self.name}: no {pattern!r} within {timeout_s} s:\n{self.output()}")
+            time.sleep(0.05)
+
+    def stop(self, timeout_s: float = 20.0) -> None:
+        p = self.popen
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=timeout_s)
+
+
+def _pct(a: np.ndarray) -> dict[str, float]:
+    if a.size == 0:
+        return {"count": 0}
+    p = np.percentile(a, [50, 90, 99, 99.9])
+    return {
+        "count": int(a.size),
+        "p50": round(float(p[0]), 1),
+        "p90": round(float(p[1]), 1),
+        "p99": round(float(p[2]), 1),
+        "p999": round(float(p[3]), 1),
+        "max": round(float(a.max()), 1),
+    }
+
+
+def _theta_d(t_s: np.ndarray) -> np.ndarray:
+    from controller_service.trajectories import paper_fr3_trajectory
+
+    ev = paper_fr3_trajectory().evaluator()
+    out = np.zeros((t_s.size, 7))
+    for i, t in enumerate(t_s):
+        ev.evaluate(float(t))
+        out[i] = ev.q
+    return out
+
+
+def summarize(rows: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The figures of one run from a cycle record's rows."""
+    run = rows["phase"] == PHASE_CODES[Phase.RUN]
+    started = np.flatnonzero(rows["action"] == ACTION_CODES[Action.START])
+    first = int(started[0]) if started.size else len(run)
+    outcome = rows["outcome"]
+    hits = outcome == OUTCOME_HIT
+    misses = outcome == OUTCOME_MISS
+    counted = int(hits.sum() + misses.sum())
+    longest = cur = 0
+    for m in misses[first:]:
+        cur = cur + 1 if m else 0
+        longest = max(longest, cur)
+    t_read = rows["t_read_ns"]
+    rtt_us = (rows["t_cmd_ns"][hits] - t_read[hits]) * 1e-3
+    publish_us = (rows["t_send_ns"][hits] - t_read[hits]) * 1e-3
+    late = (rows["t_cmd_ns"] > 0) & ~hits & run
+    robot_t = rows["robot_time_s"]
+    dt_robot = np.diff(robot_t[first:])
+    lost = int(np.clip(np.round(dt_robot / 1e-3) - 1, 0, None).sum()) if dt_robot.size else 0
+    wall = (t_read[-1] - t_read[first]) * 1e-9 if len(t_read) > first else 0.0
+    t_rel = robot_t - robot_t[0]
+    e = np.abs(_theta_d(t_rel[run]) - rows["q"][run]) if run.any() else np.zeros((0, 7))
+    ccsr = rows["control_command_success_rate"][run]
+    return {
+        "cycles_in_motion": int(run.sum()),
+        "robot_time_s": round(float(robot_t[-1] - robot_t[first]), 3) if len(robot_t) > first else 0.0,
+        "wall_time_s": round(float(wall), 3),
+        "round_trip_us": _pct(rtt_us),
+        "of_which_state_publish_us": _pct(publish_us),
+        "success_rate": round(hits.sum() / counted, 4) if counted else None,
+        "misses": int(misses.sum()),
+        "late_commands_computed": int(late.sum()),
+        "max_consecutive_misses": int(longest),
+        "robot_cycles_lost": lost,
+        "libfranka_success_rate_min": round(float(ccsr.min()), 4) if ccsr.size else None,
+        "tracking_max_abs_rad": [round(float(v), 4) for v in (e.max(axis=0) if e.size else np.zeros(7))],
+        "tracking_rms_rad": [
+            round(float(v), 4) for v in (np.sqrt((e**2).mean(axis=0)) if e.size else np.zeros(7))
+        ],
+    }
+
+
+def run_zenoh(ip: str, seconds: float, workdir: Path, extra: list[str]) -> dict[str, Any]:
+    """Bridge and controller as processes over Zenoh for ``seconds`` of wall time."""
+    hub = f"tcp/127.0.0.1:{_free_port()}"
+    rec = workdir / "zenoh.npz"
+    bridge = _Proc(
+        "bridge",
+        _rabic("bridge", "franka", "--robot-ip", ip, "--scene", "franky-sim", "--tau-ext", "zero",
+               "--hub", hub, "--record", str(rec), *extra),
+        workdir,
+    )  # fmt: skip
+    ctl = None
+    try:
+        bridge.wait_for("bridge ready", 60)
+        ctl = _Proc(
+            "controller",
+            _rabic("controller", "--robot", "fr3", "--scenario", "D", "--scenario-start", "--hub", hub),
+            workdir,
+        )
+        bridge.wait_for("torque control started", 60)
+        time.sleep(seconds)
+    finally:
+        if ctl is not None:
+            ctl.stop()  # releases the lease: the bridge damps and finishes the motion
+            if bridge.popen.poll() is None:
+                bridge.wait_for(r"safe stop \(released\) done", 30)
+        bridge.stop()
+    rows = dict(np.load(rec))
+    out = summarize(rows)
+    out["bridge_log_tail"] = bridge.output().strip().splitlines()[-1:]
+    return out
+
+
+def run_inproc(ip: str, seconds: float, deadline_us: float, miss_limit: int) -> dict[str, Any]:
+    """The bridge loop in this process with the RABIC controller computed inside it."""
+    from franka_bridge.bridge import FrankaBridge
+    from franka_bridge.franka_backend import FrankaRobot
+    from rabic_cli.common import build_controllers, scenario_for
+    from rabic_contract.proc import run_until_signal
+    from rabic_contract.zenoh_config import open_session
+    from robot_emulator.endpoint import RobotEndpoint
+    from robot_emulator.lease import CommandLease
+
+    hub = f"tcp/127.0.0.1:{_free_port()}"
+    cfg = BridgeConfig(
+        robot_ip=ip,
+        scene="franky-sim",
+        tau_ext_source=TAU_EXT_ZERO,
+        deadline_us=deadline_us,
+        miss_limit=miss_limit,
+        zenoh=ZenohOptions(hub=True, hub_endpoint=hub),
+    )
+    robot = FrankaRobot(cfg)
+    scenario = scenario_for("fr3", "D")
+    ctrl = build_controllers("fr3", scenario.trajectory(), robot.meta.period_s, None, "rabic")["rabic"]
+    record = CycleRecord(int(seconds * 1000 * 1.5) + 5000, robot.meta.dof)
+    try:
+        with open_session(cfg.zenoh) as session:
+            ep = RobotEndpoint(session, robot.meta, CommandLease())
+            bridge = FrankaBridge(robot, ep, cfg, commands=InprocCommands(ctrl), record=record)
+
+            def stop_later() -> None:
+                time.sleep(seconds)
+                bridge.stop()
+
+            import threading
+
+            threading.Thread(target=stop_later, daemon=True).start()
+            try:
+                run_until_signal(bridge.run, bridge.stop, name="franka-bridge-inproc")
+            finally:
+                ep.close()
+    finally:
+        robot.close()
+    rows = {k: v[: record.count] for k, v in record.rows.items()}
+    return summarize(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run both variants on one franky-sim and print the figures."""
+    p = argparse.ArgumentParser(prog="python -m franka_bridge.bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--seconds", type=float, default=20.0, help="wall time per variant [s] (default 20)")
+    p.add_argument("--deadline-us", type=float, default=600.0, help="bridge deadline [µs] (default 600)")
+    p.add_argument("--miss-limit", type=int, default=1000, help="misses before the safe stop (default 1000)")
+    p.add_argument(
+        "--sim-speed",
+        type=float,
+        default=1.0,
+        help="franky-sim's speed, fraction of real time (default 1; see python -m franka_bridge.sim)",
+    )
+    p.add_argument("--json", help="also write the figures to this file")
+    ns = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    extra = ["--deadline-us", str(ns.deadline_us), "--miss-limit", str(ns.miss_limit)]
+    results: dict[str, Any] = {
+        "machine": {"cpus": os.cpu_count(), "loadavg_1m_start": round(os.getloadavg()[0], 2)},
+        "settings": {
+            "seconds": ns.seconds,
+            "deadline_us": ns.deadline_us,
+            "miss_limit": ns.miss_limit,
+            "sim_speed": ns.sim_speed,
+        },
+    }
+    with tempfile.TemporaryDirectory(prefix="franka-bench-") as tmp:
+        workdir = Path(tmp)
+        for variant in ("zenoh", "inproc"):  # each on a fresh franky-sim at θd(0)
+            sim = _Proc(
+                f"franky-sim-{variant}",
+                [sys.executable, "-m", "franka_bridge.sim", "--speed", str(ns.sim_speed)],
+                workdir,
+            )
+            try:
+                ip = sim.wait_for(r"franky-sim ready at (\S+)", 120).group(1)
+                if variant == "zenoh":
+                    results[variant] = run_zenoh(ip, ns.seconds, workdir, extra)
+                else:
+                    results[variant] = run_inproc(ip, ns.seconds, ns.deadline_us, ns.miss_limit)
+            finally:
+                sim.stop()
+    results["machine"]["loadavg_1m_end"] = round(os.getloadavg()[0], 2)
+    text = json.dumps(results, indent=2)
+    print(text)
+    if ns.json:
+        Path(ns.json).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

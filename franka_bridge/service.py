@@ -1,0 +1,78 @@
+"""`rabic bridge franka`: connect the FR3, open the robot's Zenoh interface, run the loop."""
+
+from __future__ import annotations
+
+import logging
+
+from franka_bridge.bridge import FrankaBridge
+from franka_bridge.config import BridgeConfig
+from franka_bridge.franka_backend import FrankaRobot
+from franka_bridge.record import CycleRecord
+from rabic_contract.proc import run_until_signal
+from rabic_contract.zenoh_config import open_session
+from robot_emulator.endpoint import RobotEndpoint
+from robot_emulator.lease import CommandLease
+
+log = logging.getLogger("rabic.bridge")
+
+
+def run(cfg: BridgeConfig) -> int:
+    """Serve the robot until a signal; returns the exit code (0: clean stop).
+
+    Raises:
+        FrankaMissing: pylibfranka is not installed.
+        RobotUnavailable: the robot does not answer.
+        RealtimeUnavailable: ``--realtime-config enforce`` and libfranka refused.
+        SessionOpenError: the Zenoh hub port is taken.
+    """
+    robot = FrankaRobot(cfg)
+    record = CycleRecord(cfg.record_cycles, robot.meta.dof) if cfg.record_file else None
+    bridge: FrankaBridge | None = None
+    try:
+        with open_session(cfg.zenoh) as session:
+            endpoint = RobotEndpoint(session, robot.meta, CommandLease())
+            bridge = FrankaBridge(robot, endpoint, cfg, record=record)
+            zc = cfg.zenoh
+            listen = zc.config_file or ", ".join(zc.default_listen())
+            log.info(
+                "bridge ready: FR3 at %s (%s, RealtimeConfig.%s) as robot %r, scene %r, zenoh %s; "
+                "deadline %.0f µs, miss limit %d, tau_ext from %s",
+                cfg.robot_ip,
+                robot.meta.model,
+                robot.realtime,
+                robot.meta.robot_id,
+                robot.meta.scene,
+                listen,
+                cfg.deadline_us,
+                cfg.miss_limit,
+                cfg.tau_ext_source,
+            )
+            try:
+                run_until_signal(bridge.run, bridge.stop, name="franka-bridge")
+            finally:
+                health = endpoint.health(robot.state.tick, bridge.mode)
+                endpoint.publish_health(health)
+                endpoint.close()
+            log.info(
+                "bridge stopped: %d cycles, %d misses, %d stale, %d rejected %s, max consecutive "
+                "misses %d, min success rate %.2f, rtt p50 %.0f µs p99 %.0f µs, robot cycles lost %d, "
+                "safe stops %d, libfranka errors %d, torques guarded %d",
+                health.cycles,
+                health.misses,
+                health.stale,
+                sum(health.rejected.values()),
+                health.rejected,
+                health.consecutive_misses_max,
+                health.success_rate_min,
+                health.rtt_us.p50_us,
+                health.rtt_us.p99_us,
+                bridge.robot_cycles_lost,
+                bridge.sup.stops,
+                bridge.faults,
+                bridge.shaper.guarded,
+            )
+    finally:
+        robot.close()
+        if record is not None and cfg.record_file:
+            record.save(cfg.record_file)
+    return 1 if bridge is not None and bridge.offline else 0

@@ -1,0 +1,85 @@
+"""The last checks before a torque reaches libfranka: finite, saturated, rate-limited.
+
+The FR3 refuses torques beyond 87 / 12 Nm and torque rates beyond 1000 Nm/s (it stops
+with a reflex), and libfranka raises on NaN. The bridge therefore shapes every torque it
+writes - the controller's, the held one, the safe-stop damping - with the same limiter
+as the emulator (:class:`robot_emulator.torque_limits.TorqueLimiter`), relative to the
+torque it sent last. A new motion starts from zero, as the robot does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_emulator.torque_limits import TorqueLimiter
+
+FloatArray = NDArray[np.float64]
+
+
+class TorqueShaper:
+    """Turns any requested torque into one the robot accepts.
+
+    Attributes:
+        out: the torque to write [Nm], shape (dof,) (owned buffer, overwritten each call).
+        limited: the last :meth:`shape` had to clip (magnitude or rate).
+        guarded: requests refused as non-finite or of the wrong shape (the last sent
+            torque was held instead).
+    """
+
+    def __init__(self, tau_max_Nm: FloatArray, tau_rate_max_Nm_per_s: FloatArray, period_s: float) -> None:
+        """Set up the limits.
+
+        Args:
+            tau_max_Nm: magnitude limits [Nm], shape (dof,), > 0.
+            tau_rate_max_Nm_per_s: rate limits [Nm/s], shape (dof,), > 0.
+            period_s: control period [s], > 0.
+
+        Raises:
+            ParameterError: invalid limits.
+        """
+        self._limiter = TorqueLimiter(tau_max_Nm, tau_rate_max_Nm_per_s, period_s)
+        n = self._limiter.dof
+        self.out = np.zeros(n)
+        self._hold = np.zeros(n)
+        self._finite = np.zeros(n, dtype=bool)
+        self.limited = False
+        self.guarded = 0
+
+    @property
+    def dof(self) -> int:
+        """Number of joints."""
+        return self._limiter.dof
+
+    @property
+    def last_Nm(self) -> FloatArray:
+        """The torque sent last [Nm], shape (dof,) (read-only view; zero after :meth:`reset`)."""
+        view = self._limiter.applied_Nm.view()
+        view.flags.writeable = False
+        return view
+
+    def reset(self) -> None:
+        """A new motion: the previous torque is zero."""
+        self._limiter.reset()
+        self.out.fill(0.0)
+        self.limited = False
+
+    def shape(self, tau_Nm: FloatArray) -> FloatArray:
+        """Limit ``tau_Nm`` [Nm], shape (dof,), into :attr:`out` and remember it as sent.
+
+        A non-finite or wrongly shaped request is never passed on: the last sent torque is
+        held (counted in :attr:`guarded`).
+        """
+        src = tau_Nm
+        ok = isinstance(tau_Nm, np.ndarray) and tau_Nm.shape == self.out.shape
+        if ok:
+            try:
+                ok = bool(np.isfinite(tau_Nm, out=self._finite).all())
+            except TypeError:
+                ok = False
+        if not ok:
+            self.guarded += 1
+            np.copyto(self._hold, self._limiter.applied_Nm)
+            src = self._hold
+        self.limited = self._limiter.apply(src, self.out)
+        return self.out
