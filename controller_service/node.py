@@ -174,6 +174,11 @@ class ControllerNode:
         self.resets = 0
         self.stale = False
         self.stale_events = 0
+        self.out_of_order = 0
+        self.repeated = 0
+        self._last_seq = -1
+        self._last_cmd: bytes | None = None
+        self._reclaim = threading.Event()
         self._last_rx_ns = 0
         self._stop = threading.Event()
         self._step_lock = threading.Lock()
@@ -303,6 +308,22 @@ class ControllerNode:
             return
         st = msg.state
         with self._step_lock:
+            if msg.seq == self._last_seq and self._last_cmd is not None and self._cmd_pub is not None:
+                # the robot sent the state again (lock-step: it still waits for our answer)
+                # or the network duplicated it: the same answer again, nothing recomputed
+                self.repeated += 1
+                self.stale = False
+                self._last_rx_ns = now
+                self._cmd_pub.put(self._last_cmd)
+                return
+            if msg.seq < self._last_seq and not self.stale:
+                # overtaken by a newer state: its command could only arrive stale, and its
+                # older time would look like a scenario restart
+                self.out_of_order += 1
+                self._rlog.warning(
+                    "order", "dropped state %d: older than state %d (reordered)", msg.seq, self._last_seq
+                )
+                return
             ctrl = self.controller
             restart = (
                 self._first
@@ -327,8 +348,10 @@ class ControllerNode:
                 )
                 if self.stale:
                     log.info("robot %r is back", self.cfg.robot_id)
+                    self._reclaim.set()  # a new robot process has a free lease
                 self._first = False
                 self.stale = False
+            self._last_seq = msg.seq
             self._last_rx_ns = now
             self._last_time = st.time_s
             self._last_mode = st.mode
@@ -336,7 +359,9 @@ class ControllerNode:
             pub, enc = self._cmd_pub, self._encoder
             if pub is None or enc is None:
                 return
-            pub.put(enc.encode(tau, msg.seq, self._cmd_seq))
+            payload = enc.encode(tau, msg.seq, self._cmd_seq)
+            pub.put(payload)
+            self._last_cmd = payload
             self._cmd_seq += 1
             self.states += 1
             if self.on_state is not None:
@@ -381,6 +406,7 @@ class ControllerNode:
                 latency.active,
             )
         limit = int(cfg.stale_after_ms * 1e6)
+        lost: LeaseRefused | None = None
         try:
             while not self._stop.wait(0.005):
                 last = self._last_rx_ns
@@ -392,6 +418,10 @@ class ControllerNode:
                         cfg.robot_id,
                         (time.monotonic_ns() - last) * 1e-6,
                     )
+                if self._reclaim.is_set():
+                    lost = self._claim_again()
+                    if lost is not None:
+                        break
         finally:
             sub.undeclare()
             with self._step_lock:  # let a running step finish before the publishers go
@@ -403,7 +433,24 @@ class ControllerNode:
                     p.undeclare()
             if latency is not None:
                 latency.close()
+        if lost is not None:
+            raise lost
         return self.states
+
+    def _claim_again(self) -> LeaseRefused | None:
+        """After the robot was stale: claim the lease again (a restarted robot process
+        starts with a free lease; the same one keeps ours and says ok). Returns the
+        refusal if another controller took it meanwhile."""
+        self._reclaim.clear()
+        try:
+            self.claim()
+        except LeaseRefused as exc:
+            log.error("%s", exc)
+            return exc
+        except RobotUnavailable as exc:
+            log.warning("%s; trying again", exc)
+            self._reclaim.set()
+        return None
 
     def _telemetry(self, msg: StateMsg, ctrl: Controller) -> TelemetryMsg:
         self._telemetry_seq += 1

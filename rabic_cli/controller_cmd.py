@@ -99,10 +99,13 @@ def run(cfg: ControllerRunConfig, on_state: StateHook | None = None) -> int:
             if recorder is not None and cfg.log_file:
                 recorder.save(cfg.log_file)
         log.info(
-            "controller stopped: %d states served, %d restarts, %d stale events, %d rejected",
+            "controller stopped: %d states served, %d restarts, %d stale events, %d rejected, "
+            "%d out of order, %d repeated",
             served,
             node.resets,
             node.stale_events,
             node.rejected.total,
+            node.out_of_order,
+            node.repeated,
         )
     return 0

@@ -145,7 +145,7 @@ def run(cfg: EmulatorRunConfig) -> int:
             log.info(
                 "emulator stopped: %d cycles, %d misses, %d stale, %d rejected, "
                 "max consecutive misses %d, min success rate %.2f, rtt p50 %.0f µs p99 %.0f µs, "
-                "reflex trips %d",
+                "reflex trips %d, last state seq %d",
                 health.cycles,
                 health.misses,
                 health.stale,
@@ -155,6 +155,7 @@ def run(cfg: EmulatorRunConfig) -> int:
                 health.rtt_us.p50_us,
                 health.rtt_us.p99_us,
                 endpoint.monitor.reflex_trips,
+                endpoint.last_state_seq,
             )
             if cfg.stats_file:
                 mon = endpoint.monitor

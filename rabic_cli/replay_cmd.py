@@ -13,8 +13,10 @@ carry the robot id, so they are decoded and re-encoded with the new one (same ``
 ``--robot`` every payload goes out byte for byte.
 
 So that the dashboard can show it, the replay declares the robot's liveliness token and
-serves the last recorded ``meta`` on ``rabic/{robot}/meta``. It refuses to replay onto
-the keys of a robot that is alive on the network (its commands would reach a live robot).
+serves the first recorded ``meta`` on ``rabic/{robot}/meta``; with the default zenoh
+options it listens on the hub, as a robot does, when the hub is free (no robot running),
+and joins it otherwise. It refuses to replay onto the keys of a robot that is alive on the
+network (the recorded commands would reach a live robot).
 """
 
 from __future__ import annotations
@@ -37,7 +39,13 @@ from rabic_contract.errors import DecodeError, ParameterError, RabicError
 from rabic_contract.keys import RobotKeys, robot_id_from_key, validate_robot_id
 from rabic_contract.messages import MetaMsg, StateMsg
 from rabic_contract.proc import run_until_signal
-from rabic_contract.zenoh_config import ZenohOptions, add_zenoh_arguments, open_session, options_from_args
+from rabic_contract.zenoh_config import (
+    SessionOpenError,
+    ZenohOptions,
+    add_zenoh_arguments,
+    open_session,
+    options_from_args,
+)
 
 log = logging.getLogger("rabic.replay")
 
@@ -57,6 +65,7 @@ class ReplayConfig:
         robot_id: publish under this robot id (None: the recorded one).
         speed: pace factor (2: twice as fast; ``inf``: no pacing).
         kinds: the kinds re-published.
+        wait_s: first wait up to this long for a subscriber to the robot's keys [s].
         zenoh: how to open the session.
     """
 
@@ -64,11 +73,14 @@ class ReplayConfig:
     robot_id: str | None = None
     speed: float = 1.0
     kinds: tuple[str, ...] = KINDS
+    wait_s: float = 10.0
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
 
     def __post_init__(self) -> None:
         if self.robot_id is not None:
             validate_robot_id(self.robot_id)
+        if not self.wait_s >= 0:
+            raise ParameterError("wait", f"got {self.wait_s}", "a time >= 0 [s]")
         if not self.speed > 0:
             raise ParameterError("speed", f"got {self.speed}", "a factor > 0, or inf (as fast as possible)")
         unknown = set(self.kinds) - set(KINDS)
@@ -135,6 +147,11 @@ def _scan(path: Path) -> tuple[str, bytes | None]:
     return robot, None
 
 
+def _matching(pub: zenoh.Publisher) -> bool:
+    status: object = pub.matching_status  # a MatchingStatus at run time (the stub says bool)
+    return bool(getattr(status, "matching", status))
+
+
 class Replayer:
     """Puts the recorded payloads on a session, paced."""
 
@@ -171,6 +188,15 @@ class Replayer:
         if self._meta is not None:
             query.reply(self.keys.meta, self._meta)
 
+    def _wait_for_subscriber(self, pubs: list[zenoh.Publisher]) -> None:
+        """Wait (up to ``wait_s``) until someone subscribes to one of the keys, so that a
+        dashboard or recorder started alongside sees the replay from its beginning."""
+        deadline = time.monotonic() + self.cfg.wait_s
+        while not any(_matching(p) for p in pubs):
+            if time.monotonic() > deadline or self._stop.wait(0.01):
+                log.info("no subscriber to %s/* yet: replaying anyway", self.keys.state.rsplit("/", 1)[0])
+                return
+
     def _messages(self) -> Iterator[tuple[str, bytes, int]]:
         from rabic_cli.recorder import ReadResult, read_recording
 
@@ -197,6 +223,7 @@ class Replayer:
         }
         meta_q = s.declare_queryable(k.meta, self._on_meta)
         token = s.liveliness().declare_token(k.alive)
+        self._wait_for_subscriber(list(pubs.values()))
         renamed = self.robot != self.source
         inv_speed = 0.0 if math.isinf(cfg.speed) else 1.0 / cfg.speed
         t0 = time.monotonic_ns()
@@ -244,15 +271,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=",".join(KINDS),
         help=f"comma-separated kinds to re-publish (default: {','.join(KINDS)})",
     )
+    parser.add_argument(
+        "--wait",
+        type=float,
+        default=10.0,
+        help="first wait up to this long for a subscriber [s] (default: 10)",
+    )
     parser.add_argument("--verbose", action="store_true")
     add_zenoh_arguments(parser)
+
+
+def _open(opts: ZenohOptions) -> zenoh.Session:
+    """Like a robot, listen on the hub when it is free (so that the dashboard and tools
+    meet the replay with no robot running); else join it like any other process."""
+    if opts.config_file is None and not opts.listen and not opts.connect and not opts.hub:
+        try:
+            return open_session(dataclasses.replace(opts, hub=True))
+        except SessionOpenError:
+            log.info("the hub %s is taken (a robot runs): joining it", opts.hub_endpoint)
+    return open_session(opts)
 
 
 def replay(cfg: ReplayConfig) -> int:
     """Replay the file once; returns the exit code."""
     if not cfg.path.is_file():
         raise ParameterError("file", f"{str(cfg.path)!r} does not exist", "a recording of `rabic record`")
-    with open_session(cfg.zenoh) as session:
+    with _open(cfg.zenoh) as session:
         player = Replayer(session, cfg)
         player.check_no_live_robot()
         log.info(
@@ -283,6 +327,7 @@ def run(ns: argparse.Namespace) -> int:
             robot_id=ns.robot,
             speed=ns.speed,
             kinds=tuple(x.strip() for x in ns.only.split(",") if x.strip()),
+            wait_s=ns.wait,
             zenoh=options_from_args(ns),
         )
     )

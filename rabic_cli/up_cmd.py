@@ -111,10 +111,11 @@ def run(cfg: UpConfig) -> int:
         children.append(
             Child("dashboard", rabic_argv("dashboard", "--robot", robot, "--port", str(port), *zargs))
         )
-    if cfg.record:
-        children.append(
-            Child("recorder", rabic_argv("record", "--robot", robot, "--out", cfg.record, *zargs))
+    if cfg.record:  # first started, last stopped: it records the whole run
+        children.insert(
+            0, Child("recorder", rabic_argv("record", "--robot", robot, "--out", cfg.record, *zargs))
         )
+    role = {c.name: c for c in children}
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -143,10 +144,13 @@ def run(cfg: UpConfig) -> int:
                 if c.name == "emulator":
                     time.sleep(0.2)  # let the hub listen first (the others retry anyway)
             print(f"rabic up: scenario {scenario.name} ({scenario.description})")
-            print(f"  emulator   pid {children[0].pid}: {scenario.model} robot {robot!r}, zenoh hub {hub}")
-            print(f"  controller pid {children[1].pid}: {cfg.controller}")
+            emu = role["emulator"]
+            print(f"  emulator   pid {emu.pid}: {scenario.model} robot {robot!r}, zenoh hub {hub}")
+            print(f"  controller pid {role['controller'].pid}: {cfg.controller}")
             if cfg.dashboard:
-                print(f"  dashboard  pid {children[2].pid}: http://127.0.0.1:{port}")
+                print(f"  dashboard  pid {role['dashboard'].pid}: http://127.0.0.1:{port}")
+            if cfg.record:
+                print(f"  recorder   pid {role['recorder'].pid}: {cfg.record}")
             print("  Ctrl-C stops everything", flush=True)
             until = None if cfg.duration_s is None else t0 + cfg.duration_s
             while not stop.is_set():

@@ -39,6 +39,14 @@ LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 """Reconnection back-off to the hub (zenoh's default ends at 4 s; a robot restart should
 be seen within ~1 s)."""
+REAL_TIME_QUEUE_BATCHES = 16
+"""Transmission queue of the ``REAL_TIME`` priority per link, in batches (zenoh's default:
+2). ``state`` and ``command`` are express (one message per batch) with congestion control
+``DROP``: when the sending process's zenoh thread is not scheduled for ~2 ms (a loaded
+machine), a queue of 2 fills and every further put first blocks for up to 1 ms
+(``wait_before_drop``) and is then dropped, for every subscriber at once. 16 batches
+ride out such a stall without blocking the robot loop or losing a sample (measured: ~40 to
+330 of 15 000 states lost per subscriber in 15 s under load with 2, 0 to 1 with 16)."""
 
 
 class SessionOpenError(RabicError, ConnectionError):
@@ -224,6 +232,7 @@ def make_config(opts: ZenohOptions) -> zenoh.Config:
         _insert(conf, "scouting/gossip/enabled", "true")
         _insert(conf, "connect/endpoints", json.dumps(list(opts.default_connect())))
         _insert(conf, "connect/retry", json.dumps(CONNECT_RETRY))
+        _insert(conf, "transport/link/tx/queue/size/real_time", str(REAL_TIME_QUEUE_BATCHES))
         if opts.effective_mode != "client":
             _insert(conf, "listen/endpoints", json.dumps(list(opts.default_listen())))
     for key, value in opts.cfg:

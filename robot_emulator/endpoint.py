@@ -117,19 +117,25 @@ class RobotEndpoint:
         self._token = session.liveliness().declare_token(k.alive)
 
     # --- state and health -------------------------------------------------------------
-    def publish_state(self, state: RobotState, seq: int) -> int:
+    def publish_state(self, state: RobotState, seq: int, *, quiet: bool = False) -> int:
         """Publish ``state`` as message ``seq`` and open its command window; returns the
-        send time [ns]."""
+        send time [ns]. ``quiet``: no command is taken for it and none is counted (a safe
+        stop, or nobody holds the lease), from before it is sent."""
         payload = self._encoder.encode(state, seq, time.monotonic_ns())
         with self._lock:
             if seq != self._newest:
                 self._newest = seq
-                self._open = True
-                self._quiet = False
+                self._open = not quiet
+                self._quiet = quiet
                 self._event.clear()
         t_send = time.monotonic_ns()
         self._state_pub.put(payload)
         return t_send
+
+    @property
+    def last_state_seq(self) -> int:
+        """``seq`` of the newest state published (-1: none yet)."""
+        return self._newest
 
     def health(self, tick: int, mode: str) -> HealthMsg:
         """The current health figures."""

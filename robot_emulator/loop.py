@@ -207,13 +207,17 @@ class RobotLoop:
                 state.success_rate = mon.success_rate
                 if self.on_tick is not None:
                     self.on_tick(seq, state)
-                t_send = ep.publish_state(state, seq)
                 mode = state.mode
+                safe_stop = mode in (MODE_ESTOP, MODE_REFLEX)  # nothing applied, nothing counted
+                unheld = mode == MODE_IDLE and realtime and not ep.lease.holder  # nobody drives
+                # quiet from the start: a late command for an older state arriving between
+                # the publication and close_window is not counted as stale in a safe stop
+                t_send = ep.publish_state(state, seq, quiet=safe_stop or unheld)
                 tau: np.ndarray | None = None
-                if mode in (MODE_ESTOP, MODE_REFLEX):
-                    ep.close_window(seq, quiet=True)  # safe stop: nothing is applied, nothing counted
-                elif mode == MODE_IDLE and realtime and not ep.lease.holder:
-                    ep.close_window(seq, quiet=True)  # nobody drives: hold under gravity compensation
+                if safe_stop:
+                    ep.close_window(seq, quiet=True)
+                elif unheld:
+                    ep.close_window(seq, quiet=True)  # hold under gravity compensation
                     tau = self._zero
                 else:
                     got = self._wait(seq, state, t_send, t_next + period - cfg.margin_ns)
@@ -227,6 +231,7 @@ class RobotLoop:
                 if realtime:
                     behind = time.monotonic_ns() - t_next
                     if behind > period:  # frozen (e.g. SIGSTOP): skip, do not burst
+                        mon.add_jitter(behind)  # the lateness the skip hides from the next tick
                         skipped = behind // period
                         t_next += skipped * period
                         self.overruns += 1
