@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import os
 import socket
+import sys
 import threading
 import time
 
@@ -229,12 +230,12 @@ class DashboardApp:
             return
         panels = view.panels
         if phase in (0, 2):
-            panels.update_tracking(link, self.window_s, points)
+            panels.update_tracking(self.window_s, points)
         elif phase == 1:
-            panels.update_torque(link, self.window_s, points)
+            panels.update_torque(self.window_s, points)
         else:
             self.health.update(view.feed, link.robot == LIVE, self.window_s, points)
-            panels.update_adaptive(link, self.window_s, points)
+            panels.update_adaptive(self.window_s, points)
 
     def _log_transitions(self, link: LinkState | None) -> None:
         state = None if link is None else (link.robot, link.controller)
@@ -283,7 +284,9 @@ def run(cfg: DashboardConfig) -> int:
             port = server.get_port()
             if cfg.port and port != cfg.port:  # viser moves on silently when a port is taken
                 log.warning("port %d is taken: the dashboard listens on %d instead", cfg.port, port)
-            print(f"dashboard listening on http://{cfg.host}:{port}", flush=True)
+            # One write: a line split by a log line from another thread is not parseable.
+            sys.stdout.write(f"dashboard listening on http://{cfg.host}:{port}\n")
+            sys.stdout.flush()
             log.info("dashboard on http://%s:%d (zenoh session %s)", cfg.host, port, session.zid())
             run_until_signal(app.run, app.stop, name="dashboard")
         finally:

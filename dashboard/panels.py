@@ -27,7 +27,7 @@ from dashboard.html import (
     status_html,
     torque_bars_html,
 )
-from dashboard.status import LIVE, LinkState, assess_health
+from dashboard.status import LinkState, assess_health
 from rabic_contract.messages import (
     CONTROLLER_PD,
     CONTROLLER_RABIC,
@@ -68,7 +68,6 @@ class TimePlot:
         """
         self.title = title
         self.scale = scale
-        self.stale = False
         self._last_t = math.nan
         self._len = 0
         series: list[viser.uplot.Series] = [{"label": "t [s]"}]
@@ -100,15 +99,6 @@ class TimePlot:
         y = values * self.scale if self.scale != 1.0 else values
         self.handle.data = (t, *(np.ascontiguousarray(y[:, j]) for j in range(y.shape[1])))
         return True
-
-    def set_stale(self, stale: bool) -> None:
-        """Remember whether the chart's source is silent (the banner above says so).
-
-        The title is left alone on purpose: a changed title makes the browser rebuild the
-        chart (uPlot options), which with a few charts blocks a software-rendered page
-        for seconds exactly when the page should say "stale".
-        """
-        self.stale = stale
 
     def remove(self) -> None:
         """Remove the chart."""
@@ -229,7 +219,6 @@ class HealthPanel:
             self._last = html
             self.html.content = html
         _plot_from(self.rtt, feed.health, "rtt", window_s, points)
-        self.rtt.set_stale(not robot_live)
 
     def clear(self) -> None:
         """Back to empty (no robot)."""
@@ -289,24 +278,19 @@ class RobotPanels:
             self.psi = TimePlot(gui, "ψ̂ robust bound (per joint)", self.labels, height=150)
         self._phi_width = n_terms
 
-    def update_tracking(self, link: LinkState, window_s: float, points: int) -> None:
+    def update_tracking(self, window_s: float, points: int) -> None:
         """Refresh the tracking-error charts (only charts with new rows send data)."""
         feed = self.feed
         _plot_from(self.e_r, feed.telemetry, "e_r", window_s, points)
         _plot_from(self.e_d, feed.telemetry, "e_d", window_s, points)
-        for p in (self.e_r, self.e_d):
-            p.set_stale(link.controller != LIVE)
 
-    def update_torque(self, link: LinkState, window_s: float, points: int) -> None:
+    def update_torque(self, window_s: float, points: int) -> None:
         """Refresh the torque charts and the torque-against-limit bars."""
         feed = self.feed
         snap = feed.telemetry.snapshot(window_s, points, ("tau",))
         self.tau_pct.update(snap.t, 100.0 * snap.channels["tau"] / self.tau_max)
         _plot_from(self.tau_ext, feed.state, "tau_ext", window_s, points)
         _plot_from(self.contact, feed.state, "contact", window_s, points)
-        self.tau_pct.set_stale(link.controller != LIVE)
-        for p in (self.tau_ext, self.contact):
-            p.set_stale(link.robot != LIVE)
         tel = feed.latest_telemetry
         st = feed.latest_state
         if tel is not None:
@@ -320,11 +304,11 @@ class RobotPanels:
                 self._bars_last = html
                 self.bars.content = html
 
-    def update_adaptive(self, link: LinkState, window_s: float, points: int) -> None:
+    def update_adaptive(self, window_s: float, points: int) -> None:
         """Refresh the adaptive-parameter charts and table."""
-        self._update_adaptive(window_s, points, link.controller != LIVE)
+        self._update_adaptive(window_s, points)
 
-    def _update_adaptive(self, window_s: float, points: int, stale: bool) -> None:
+    def _update_adaptive(self, window_s: float, points: int) -> None:
         feed = self.feed
         tel = feed.latest_telemetry
         buf = feed.adaptive
@@ -346,10 +330,8 @@ class RobotPanels:
         phi = snap.channels["phi"].reshape(-1, dof, n_terms)
         for k, plot in enumerate(self.phi):
             plot.update(snap.t, phi[:, :, k])
-            plot.set_stale(stale)
         if self.psi is not None:
             self.psi.update(snap.t, snap.channels["psi"])
-            self.psi.set_stale(stale)
         if tel is not None and tel.phi_hat is not None and tel.psi_hat is not None:
             self.adaptive_table.content = adaptive_table_html(
                 self.labels, np.asarray(tel.phi_hat), np.asarray(tel.psi_hat)

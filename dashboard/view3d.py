@@ -8,6 +8,8 @@ the environment (static). Only the robot's body frames get pose messages, and on
 
 from __future__ import annotations
 
+from typing import Final
+
 import numpy as np
 import viser
 
@@ -15,6 +17,10 @@ from dashboard.scene3d import SceneModel
 
 STILL_RAD = 1e-4
 """Joint motion below this [rad] is not re-sent to the browsers (invisible: 0.1 mm at 1 m)."""
+MATERIAL: Final = "toon3"
+"""Three-tone toon shading: without a GPU (SwiftShader) a frame takes about half as long as
+with the PBR ``standard`` material (~120 vs ~250 ms measured on a loaded 2-CPU VM), and
+the page's message handling waits for its frames."""
 ROBOT_ROOT = "/robot"
 SCENE_ROOT = "/scene"
 
@@ -55,7 +61,7 @@ class SceneView:
                     wxyz=g.wxyz,
                     cast_shadow=False,  # shadows cost the browser most (software WebGL)
                     receive_shadow=False,
-                    material=__import__("os").environ.get("RABIC_MAT", "standard"),
+                    material=MATERIAL,
                 )
         pos, _ = scene.poses()
         centre = pos.mean(axis=0) if len(pos) else np.zeros(3)

@@ -59,7 +59,7 @@ CHROMIUM_ARGS = (
     "--disable-sync",
 )
 READY_LINE = "browser page live"
-_LISTENING = re.compile(r"dashboard listening on http://([\d.]+):(\d+)")
+_LISTENING = re.compile(r"^dashboard listening on http://([\d.]+):(\d+)$", re.MULTILINE)
 
 
 class BenchError(RabicError, RuntimeError):

@@ -45,8 +45,6 @@ class RecordConfig:
             raise ParameterError("duration", f"got {self.duration_s}", "a time > 0 [s]")
         if not 0.01 <= self.chunk_s <= 60.0:
             raise ParameterError("chunk-seconds", f"got {self.chunk_s}", "0.01 to 60 [s]")
-        if self.out.suffix != ".mcap":
-            raise ParameterError("out", f"got {str(self.out)!r}", "a file name ending in .mcap")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

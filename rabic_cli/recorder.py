@@ -228,7 +228,7 @@ class RecordingWriter:
         self._raw: dict[str, int] = {}
         keys = RobotKeys.for_robot(robot_id)
         for kind in KINDS:
-            key = f"{keys.state.rsplit('/', 1)[0]}/{kind}"
+            key = getattr(keys, kind)
             sid = self._w.register_schema(name=f"rabic.{kind}", encoding="jsonschema", data=json_schema(kind))
             self._json[kind] = self._w.register_channel(
                 topic=f"/{key}", message_encoding="json", schema_id=sid, metadata={"key": key}
@@ -421,8 +421,7 @@ class Recorder:
         old_switch = sys.getswitchinterval()
         sys.setswitchinterval(5e-4)  # callbacks must not wait long for the interpreter lock
         s = self.session
-        base = self.keys.state.rsplit("/", 1)[0]
-        subs = [s.declare_subscriber(f"{base}/{k}", self._callback(k)) for k in STREAMS]
+        subs = [s.declare_subscriber(getattr(self.keys, k), self._callback(k)) for k in STREAMS]
         alive = s.liveliness().declare_subscriber(self.keys.alive, self._on_alive, history=True)
         meta_thread = threading.Thread(target=self._meta_loop, name="record-meta", daemon=True)
         meta_thread.start()

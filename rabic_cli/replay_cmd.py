@@ -194,7 +194,7 @@ class Replayer:
         deadline = time.monotonic() + self.cfg.wait_s
         while not any(_matching(p) for p in pubs):
             if time.monotonic() > deadline or self._stop.wait(0.01):
-                log.info("no subscriber to %s/* yet: replaying anyway", self.keys.state.rsplit("/", 1)[0])
+                log.info("no subscriber to the keys of robot %r yet: replaying anyway", self.robot)
                 return
 
     def _messages(self) -> Iterator[tuple[str, bytes, int]]:

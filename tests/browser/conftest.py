@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from playwright.sync_api import Browser, Page, ViewportSize, sync_playwright
 
 from tests.integration.conftest import Proc, free_port, hub, spawn, wait_for, zsession
 
@@ -34,7 +35,7 @@ CHROMIUM_ARGS = (
     "--disable-component-update",
     "--disable-sync",
 )
-VIEWPORT = {"width": 1400, "height": 900}
+VIEWPORT: ViewportSize = {"width": 1280, "height": 800}
 LONG_TASKS_JS = """
 window.__rabicLongTasks = [];
 new PerformanceObserver((list) => {
@@ -56,12 +57,7 @@ def long_tasks(page: Page, min_ms: int = 500) -> list[tuple[str, int]]:
     ]
 
 
-_LISTENING = re.compile(r"dashboard listening on http://([\d.]+):(\d+)")
-
-try:
-    from playwright.sync_api import Browser, Page, sync_playwright
-except ImportError:  # pragma: no cover - the test extra installs it
-    sync_playwright = None
+_LISTENING = re.compile(r"^dashboard listening on http://([\d.]+):(\d+)$", re.MULTILINE)
 
 
 def artifacts_dir() -> Path:
@@ -75,8 +71,6 @@ def artifacts_dir() -> Path:
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Browser]:
     """Headless Debian chromium (fresh temporary profile), one per test module."""
-    if sync_playwright is None:
-        pytest.fail("playwright is not installed: pip install -e '.[test]'")
     if not os.path.exists(CHROMIUM):
         pytest.fail(
             f"{CHROMIUM} missing: run deploy/install-system-deps.sh as root (apt-get install chromium)"

@@ -57,20 +57,20 @@ def open_dashboard(page: Page, url: str) -> None:
     )
 
 
-def wait_responsive(page: Page, timeout_s: float = PAGE_TIMEOUT_S) -> None:
-    """Wait until the page answers two evaluations in a row within 0.25 s each.
+def wait_responsive(page: Page, timeout_s: float = 60.0) -> None:
+    """Wait until the page answers three evaluations in a row within 0.5 s each.
 
     Timing assertions are about the dashboard, not about a page still busy with its
     start-up (software WebGL compiles its shaders on the page's main thread).
     """
     deadline = time.monotonic() + timeout_s
     fast = 0
-    while fast < 2:
+    while fast < 3:
         t0 = time.monotonic()
         page.evaluate("() => 1")
-        fast = fast + 1 if time.monotonic() - t0 < 0.25 else 0
+        fast = fast + 1 if time.monotonic() - t0 < 0.5 else 0
         if time.monotonic() > deadline:
-            raise AssertionError(f"the page stayed busy for {timeout_s:.0f} s")
+            raise AssertionError(f"the page stayed busy for {timeout_s:.0f} s: {long_tasks(page)}")
         time.sleep(0.05)
 
 
