@@ -124,8 +124,11 @@ def control_request(
     verb: str,
     arg: str = "",
     timeout_s: float = 2.0,
+    *,
+    remote_only: bool = False,
 ) -> list[ControlReply]:
-    """Send a control verb as a query; return the replies (robot and/or controller)."""
+    """Send a control verb as a query; return the replies (robot and/or controller).
+    ``remote_only``: not to this session's own queryables (a controller claiming)."""
     keys = RobotKeys.for_robot(robot_id)
     msg = ControlMsg(
         sender_id=sender,
@@ -141,6 +144,7 @@ def control_request(
         timeout=timeout_s,
         target=zenoh.QueryTarget.ALL,  # robot and controller both serve the control key
         consolidation=zenoh.ConsolidationMode.NONE,
+        allowed_destination=zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY,
     ):
         if reply.ok is not None:
             try:
@@ -179,6 +183,7 @@ class ControllerNode:
         self._last_seq = -1
         self._last_cmd: bytes | None = None
         self._reclaim = threading.Event()
+        self._lost: LeaseRefused | None = None
         self._last_rx_ns = 0
         self._stop = threading.Event()
         self._step_lock = threading.Lock()
@@ -247,7 +252,9 @@ class ControllerNode:
         """
         meta = self.meta
         assert meta is not None, "call connect() first"
-        replies = control_request(self.session, self.cfg.robot_id, self.cfg.controller_id, VERB_CLAIM)
+        replies = control_request(
+            self.session, self.cfg.robot_id, self.cfg.controller_id, VERB_CLAIM, remote_only=True
+        )
         robot = [r for r in replies if r.responder_id == meta.robot_id]
         if not robot:
             raise RobotUnavailable(f"robot {meta.robot_id!r} did not answer the lease claim")
@@ -261,7 +268,12 @@ class ControllerNode:
         """Give the lease back (best effort)."""
         with contextlib.suppress(zenoh.ZError):
             control_request(
-                self.session, self.cfg.robot_id, self.cfg.controller_id, VERB_RELEASE, timeout_s=0.5
+                self.session,
+                self.cfg.robot_id,
+                self.cfg.controller_id,
+                VERB_RELEASE,
+                timeout_s=0.5,
+                remote_only=True,
             )
 
     def _on_control(self, query: zenoh.Query) -> None:
@@ -406,7 +418,7 @@ class ControllerNode:
                 latency.active,
             )
         limit = int(cfg.stale_after_ms * 1e6)
-        lost: LeaseRefused | None = None
+        claimer: threading.Thread | None = None  # the claim is a query: never on this thread
         try:
             while not self._stop.wait(0.005):
                 last = self._last_rx_ns
@@ -418,9 +430,12 @@ class ControllerNode:
                         cfg.robot_id,
                         (time.monotonic_ns() - last) * 1e-6,
                     )
-                if self._reclaim.is_set():
-                    lost = self._claim_again()
-                    if lost is not None:
+                if self._reclaim.is_set() and claimer is None:
+                    claimer = threading.Thread(target=self._claim_again, name="reclaim", daemon=True)
+                    claimer.start()
+                if claimer is not None and not claimer.is_alive():
+                    claimer = None
+                    if self._lost is not None:
                         break
         finally:
             sub.undeclare()
@@ -433,24 +448,24 @@ class ControllerNode:
                     p.undeclare()
             if latency is not None:
                 latency.close()
-        if lost is not None:
-            raise lost
+        if self._lost is not None:
+            raise self._lost
         return self.states
 
-    def _claim_again(self) -> LeaseRefused | None:
+    def _claim_again(self) -> None:
         """After the robot was stale: claim the lease again (a restarted robot process
-        starts with a free lease; the same one keeps ours and says ok). Returns the
-        refusal if another controller took it meanwhile."""
+        starts with a free lease; the same one keeps ours and says ok). Keeps the refusal
+        in ``_lost`` if another controller took it meanwhile (:meth:`run` then ends)."""
         self._reclaim.clear()
         try:
             self.claim()
         except LeaseRefused as exc:
             log.error("%s", exc)
-            return exc
-        except RobotUnavailable as exc:
+            self._lost = exc
+        except (RobotUnavailable, zenoh.ZError) as exc:
             log.warning("%s; trying again", exc)
+            time.sleep(0.1)
             self._reclaim.set()
-        return None
 
     def _telemetry(self, msg: StateMsg, ctrl: Controller) -> TelemetryMsg:
         self._telemetry_seq += 1

@@ -73,7 +73,10 @@ class TimePlot:
         series: list[viser.uplot.Series] = [{"label": "t [s]"}]
         for i, label in enumerate(labels):
             series.append({"label": label, "stroke": PALETTE[i % len(PALETTE)], "width": 1.25})
-        scales: dict[str, viser.uplot.Scale] = {"x": {"time": False}}
+        # x spans the data (viser resolves a (None, None) range from the data on every
+        # redraw). Its default auto x-range breaks for charts created in a hidden tab (zero
+        # width): they keep the range of their first data and show nothing later.
+        scales: dict[str, viser.uplot.Scale] = {"x": {"time": False, "range": (None, None)}}
         if y_range is not None:
             scales["y"] = {"range": y_range}
         empty = np.zeros(0)

@@ -44,6 +44,7 @@ class EmulatorRunConfig:
     arm_gravity_compensation: bool = True
     rt: bool = False
     cpus: frozenset[int] = frozenset()
+    miss_limit: int = 20
 
 
 class StateRecorder:
@@ -114,7 +115,7 @@ def run(cfg: EmulatorRunConfig) -> int:
         recorder = StateRecorder(backend, cfg.steps, meta.dof)
     try:
         with open_session(cfg.zenoh) as session:
-            endpoint = RobotEndpoint(session, meta, CommandLease())
+            endpoint = RobotEndpoint(session, meta, CommandLease(), miss_limit=cfg.miss_limit)
             if cfg.stats_file:
                 endpoint.monitor.keep_all_samples(max(cfg.steps or 0, 600_000))
             loop = RobotLoop(

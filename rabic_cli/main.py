@@ -87,6 +87,7 @@ def _emulator(ns: argparse.Namespace) -> int:
             log_file=ns.log,
             stats_file=ns.stats,
             arm_gravity_compensation=not ns.no_arm_gravity_compensation,
+            miss_limit=ns.miss_limit,
             rt=ns.rt,
             cpus=_cpus(ns.cpus),
         )
@@ -249,6 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--realtime", action="store_true", help="1 kHz with deadlines (default)")
     mode.add_argument("--lockstep", action="store_true", help="wait for each command")
     em.add_argument("--steps", type=int, help="stop after this many commands")
+    em.add_argument(
+        "--miss-limit", type=int, default=20, help="consecutive misses that trip the reflex (a real FR3: 20)"
+    )
     em.add_argument("--log", help="lock-step: save every state to this .npz")
     em.add_argument("--stats", help="save every round-trip / jitter sample to this .npz")
     em.add_argument("--verbose", action="store_true")

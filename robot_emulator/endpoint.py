@@ -76,13 +76,15 @@ class ControlFlags:
 class RobotEndpoint:
     """Zenoh publishers, subscribers and queryables of one robot."""
 
-    def __init__(self, session: zenoh.Session, meta: RobotMeta, lease: CommandLease) -> None:
+    def __init__(
+        self, session: zenoh.Session, meta: RobotMeta, lease: CommandLease, *, miss_limit: int = 20
+    ) -> None:
         self.session = session
         self.meta = meta
         self.keys = RobotKeys.for_robot(meta.robot_id)
         self.lease = lease
         self.flags = ControlFlags()
-        self.monitor = DeadlineMonitor()
+        self.monitor = DeadlineMonitor(miss_limit=miss_limit)
         self._rlog = RateLimitedLog(log)
         self._encoder = StateEncoder(meta.robot_id, meta.dof)
         self._meta_bytes = encode_meta(MetaMsg(seq=0, t_send_ns=time.monotonic_ns(), meta=meta))
