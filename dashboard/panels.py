@@ -73,10 +73,7 @@ class TimePlot:
         series: list[viser.uplot.Series] = [{"label": "t [s]"}]
         for i, label in enumerate(labels):
             series.append({"label": label, "stroke": PALETTE[i % len(PALETTE)], "width": 1.25})
-        # x spans the data (viser resolves a (None, None) range from the data on every
-        # redraw). Its default auto x-range breaks for charts created in a hidden tab (zero
-        # width): they keep the range of their first data and show nothing later.
-        scales: dict[str, viser.uplot.Scale] = {"x": {"time": False, "range": (None, None)}}
+        scales: dict[str, viser.uplot.Scale] = {"x": {"time": False}}
         if y_range is not None:
             scales["y"] = {"range": y_range}
         empty = np.zeros(0)
@@ -240,26 +237,27 @@ class RobotPanels:
         self.labels = joint_labels(meta.joint_names)
         self.tau_max = np.array(meta.tau_max_Nm)
         gui = server.gui
+        # One scrolling panel of folders, not tabs: a chart created in a hidden tab has zero
+        # width, and viser's x-range logic then keeps the range of its first data for good.
         self.panel = gui.add_panel()
         self.banners: list[viser.GuiHtmlHandle] = []
-        with self.panel.add_tab("Tracking", viser.Icon.CHART_LINE):
+        with self.panel.add_tab("Live", viser.Icon.CHART_LINE):
             self.banners.append(gui.add_html(""))
-            self.e_r = TimePlot(gui, "θr − θ [mrad]", self.labels, scale=1e3, height=200)
-            self.e_d = TimePlot(gui, "θd − θ [mrad]", self.labels, scale=1e3, height=200)
-        self.adaptive_tab = self.panel.add_tab("Adaptive", viser.Icon.ADJUSTMENTS)
-        with self.adaptive_tab:
-            self.banners.append(gui.add_html(""))
-            self.adaptive_note = gui.add_html(note_html("waiting for RABIC telemetry…"))
-            self.adaptive_table = gui.add_html("")
+            with gui.add_folder("Tracking error"):
+                self.e_r = TimePlot(gui, "θr − θ [mrad]", self.labels, scale=1e3, height=200)
+                self.e_d = TimePlot(gui, "θd − θ [mrad]", self.labels, scale=1e3, height=200)
+            with gui.add_folder("Torque and contact"):
+                self.bars = gui.add_html("")
+                self.tau_pct = TimePlot(gui, "commanded τ / τmax [%]", self.labels, y_range=(-110.0, 110.0))
+                self.tau_ext = TimePlot(gui, "external torque τ_ext [Nm]", self.labels)
+                self.contact = TimePlot(gui, "contact force [N]", ("|F|",), height=140)
+            self.adaptive_folder = gui.add_folder("Adaptive parameters")
+            with self.adaptive_folder:
+                self.adaptive_note = gui.add_html(note_html("waiting for RABIC telemetry…"))
+                self.adaptive_table = gui.add_html("")
         self.phi: list[TimePlot] = []
         self.psi: TimePlot | None = None
         self._phi_width = 0
-        with self.panel.add_tab("Torque", viser.Icon.BOLT):
-            self.banners.append(gui.add_html(""))
-            self.bars = gui.add_html("")
-            self.tau_pct = TimePlot(gui, "commanded τ / τmax [%]", self.labels, y_range=(-110.0, 110.0))
-            self.tau_ext = TimePlot(gui, "external torque τ_ext [Nm]", self.labels)
-            self.contact = TimePlot(gui, "contact force [N]", ("|F|",), height=140)
         self.panel.dock_left()
         self.panel.set_width(560)
         self._bars_last = ""
@@ -273,7 +271,7 @@ class RobotPanels:
         if self.psi is not None:
             self.psi.remove()
         gui = self.server.gui
-        with self.adaptive_tab:
+        with self.adaptive_folder:
             self.phi = [
                 TimePlot(gui, f"φ̂ Taylor term {k} (per joint)", self.labels, height=150)
                 for k in range(n_terms)
