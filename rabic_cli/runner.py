@@ -18,7 +18,7 @@ from rabic_cli.metrics import compute_metrics
 from rabic_cli.plots import write_plots
 from rabic_cli.runlog import SCENE_DECIMATION, RunLog
 from rabic_cli.scenarios import Scenario
-from rabic_contract.robot import RobotBackend
+from rabic_contract.robot import RobotBackend, RobotMeta
 from robot_emulator.mujoco_robot import MujocoRobot
 
 
@@ -87,16 +87,36 @@ def run_inprocess(
         extra: dict[str, Any] = getattr(backend, "describe", dict)()
     finally:
         backend.close()
+    title = f"{scenario.name} ({ctrl.kind.upper()})"
+    return finish_run(
+        scenario, params.name, opts, "inprocess", wall, duration, meta, extra, log, out_dir, title
+    )
+
+
+def finish_run(
+    scenario: Scenario,
+    params_name: str,
+    opts: RunOptions,
+    transport: str,
+    wall_s: float,
+    duration_s: float,
+    meta: RobotMeta,
+    extra: dict[str, Any],
+    log: RunLog,
+    out_dir: Path | None,
+    title: str,
+) -> dict[str, Any]:
+    """Metrics of a finished run (either transport); writes ``out_dir/NAME/`` if given."""
     metrics: dict[str, Any] = {
         "scenario": scenario.name,
         "robot": scenario.model,
-        "controller": ctrl.kind,
-        "params": params.name,
+        "controller": scenario.controller,
+        "params": params_name,
         "box_mass_kg": None if opts.no_obstacle else scenario.box_mass_kg,
         "no_obstacle": opts.no_obstacle,
-        "transport": "inprocess",
-        "wall_s": round(wall, 4),
-        "realtime_factor": round(duration / wall, 2) if wall > 0 else None,
+        "transport": transport,
+        "wall_s": round(wall_s, 4),
+        "realtime_factor": round(duration_s / wall_s, 2) if wall_s > 0 else None,
         "joint_names": list(meta.joint_names),
         "gravity_compensated": meta.gravity_compensated,
         **extra,
@@ -106,7 +126,6 @@ def run_inprocess(
         run_dir = out_dir / (scenario.name + ("-free" if opts.no_obstacle else ""))
         run_dir.mkdir(parents=True, exist_ok=True)
         if opts.write_outputs:
-            title = f"{scenario.name} ({ctrl.kind.upper()})"
             write_plots(log, list(meta.joint_names), title, run_dir)
             metrics["mcap_messages"] = write_run_mcap(log, run_dir / "log.mcap")
         (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

@@ -18,11 +18,8 @@ from typing import Any
 import numpy as np
 
 from controller_service.params import RabicParams
-from rabic_cli.mcap_log import write_run_mcap
-from rabic_cli.metrics import compute_metrics
-from rabic_cli.plots import write_plots
 from rabic_cli.runlog import RunLog
-from rabic_cli.runner import RunOptions, scenario_params
+from rabic_cli.runner import RunOptions, finish_run, scenario_params
 from rabic_cli.scenarios import Scenario
 
 CONTROLLER_FIELDS = ("tau_cmd", "theta_d", "theta_r", "xi1", "xi2", "z", "psi_hat", "phi_hat")
@@ -197,26 +194,16 @@ def run_over_zenoh(
             scenario, steps, Path(tmp), opts, zenoh_ns, timeout_s, emulator=emulator, controller=controller
         )
         log = merge_logs(robot_log, ctrl_log, steps, meta.dof, n_terms)
-    metrics: dict[str, Any] = {
-        "scenario": scenario.name,
-        "robot": scenario.model,
-        "controller": scenario.controller,
-        "params": params.name,
-        "box_mass_kg": None if opts.no_obstacle else scenario.box_mass_kg,
-        "no_obstacle": opts.no_obstacle,
-        "transport": "zenoh",
-        "wall_s": round(wall, 4),
-        "realtime_factor": round(duration / wall, 2) if wall > 0 else None,
-        "joint_names": list(meta.joint_names),
-        "gravity_compensated": meta.gravity_compensated,
-        **extra,
-    }
-    metrics.update(compute_metrics(log, meta.period_s))
-    if out_dir is not None:
-        run_dir = out_dir / (scenario.name + ("-free" if opts.no_obstacle else ""))
-        run_dir.mkdir(parents=True, exist_ok=True)
-        if opts.write_outputs:
-            write_plots(log, list(meta.joint_names), f"{scenario.name} (zenoh)", run_dir)
-            metrics["mcap_messages"] = write_run_mcap(log, run_dir / "log.mcap")
-        (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    return metrics
+    return finish_run(
+        scenario,
+        params.name,
+        opts,
+        "zenoh",
+        wall,
+        duration,
+        meta,
+        extra,
+        log,
+        out_dir,
+        f"{scenario.name} (zenoh)",
+    )
