@@ -361,6 +361,8 @@ class ControllerNode:
                 if self.stale:
                     log.info("robot %r is back", self.cfg.robot_id)
                     self._reclaim.set()  # a new robot process has a free lease
+                elif self._last_mode in _SAFE_STOP:
+                    self._reclaim.set()  # the lease may have lapsed during a long safe stop
                 self._first = False
                 self.stale = False
             self._last_seq = msg.seq
