@@ -21,6 +21,7 @@ from franka_bridge.config import (
 )
 from rabic_contract.errors import ParameterError
 from rabic_contract.messages import CONSECUTIVE_MISS_LIMIT
+from rabic_contract.rt import parse_cpus
 from rabic_contract.zenoh_config import add_zenoh_arguments, options_from_args
 
 
@@ -95,15 +96,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(p, hub=True)
 
 
-def _cpus(text: str | None) -> frozenset[int]:
-    if not text:
-        return frozenset()
-    try:
-        return frozenset(int(c) for c in text.split(","))
-    except ValueError:
-        raise ParameterError("cpus", f"got {text!r}", "comma-separated CPU numbers, e.g. 1 or 0,1") from None
-
-
 def config_from_args(ns: argparse.Namespace) -> BridgeConfig:
     """The bridge configuration from parsed arguments.
 
@@ -131,7 +123,7 @@ def config_from_args(ns: argparse.Namespace) -> BridgeConfig:
         record_file=ns.record,
         record_cycles=ns.record_cycles,
         rt=ns.rt,
-        rt_cpus=_cpus(ns.cpus),
+        rt_cpus=parse_cpus(ns.cpus),
         zenoh=options_from_args(ns),
     )
 

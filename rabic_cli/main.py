@@ -8,7 +8,8 @@ import sys
 from collections.abc import Callable, Sequence
 
 from rabic_cli.common import setup_logging
-from rabic_contract.errors import ParameterError, RabicError
+from rabic_contract.errors import RabicError
+from rabic_contract.rt import parse_cpus
 from rabic_contract.zenoh_config import (
     DEFAULT_HUB_ENDPOINT,
     ZenohOptions,
@@ -53,15 +54,6 @@ def _bench_controller(ns: argparse.Namespace) -> int:
     return run(ns.json, ns.iterations)
 
 
-def _cpus(text: str | None) -> frozenset[int]:
-    if not text:
-        return frozenset()
-    try:
-        return frozenset(int(c) for c in text.split(","))
-    except ValueError:
-        raise ParameterError("cpus", f"got {text!r}", "comma-separated CPU numbers, e.g. 1 or 0,1") from None
-
-
 def _add_rt(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rt", action="store_true", help="SCHED_FIFO + locked memory for the loop thread")
     p.add_argument("--cpus", help="pin the loop thread to these CPUs (e.g. 1)")
@@ -89,7 +81,7 @@ def _emulator(ns: argparse.Namespace) -> int:
             arm_gravity_compensation=not ns.no_arm_gravity_compensation,
             miss_limit=ns.miss_limit,
             rt=ns.rt,
-            cpus=_cpus(ns.cpus),
+            cpus=parse_cpus(ns.cpus),
         )
     )
 
@@ -111,7 +103,7 @@ def _controller(ns: argparse.Namespace) -> int:
             log_file=ns.log,
             align_first=not ns.scenario_start,
             rt=ns.rt,
-            cpus=_cpus(ns.cpus),
+            cpus=parse_cpus(ns.cpus),
         )
     )
 

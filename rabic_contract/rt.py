@@ -7,6 +7,8 @@ import ctypes
 import logging
 import os
 
+from rabic_contract.errors import ParameterError
+
 log = logging.getLogger("rabic.rt")
 
 MCL_CURRENT = 1
@@ -113,3 +115,17 @@ class CpuLatencyRequest:
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
+
+
+def parse_cpus(text: str | None) -> frozenset[int]:
+    """``"0,1"`` → ``{0, 1}`` (the ``--cpus`` option); empty → no pinning.
+
+    Raises:
+        ParameterError: not comma-separated integers.
+    """
+    if not text:
+        return frozenset()
+    try:
+        return frozenset(int(c) for c in text.split(","))
+    except ValueError:
+        raise ParameterError("cpus", f"got {text!r}", "comma-separated CPU numbers, e.g. 1 or 0,1") from None
