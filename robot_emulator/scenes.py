@@ -221,10 +221,21 @@ class WMMSceneParams:
     The red box is 0.30 m long along the push: with the push at its top edge (h ≈ 0.155 m
     above its bottom) it would tip before sliding if ``μ h > length/2`` (a 0.16 m box tips
     at ~0.5 μ m g). The yellow box is 0.60 m long, so a pushed box has ~0.2 m to go before
-    it falls off the far end. The table top (0.45 m) is above the base top (0.40 m): when
-    the push yaws the base (the reaction acts ~0.45 m off its axis) the base corner passes
-    under the table instead of ramming the table edge or the yellow box (which gave
-    1000+ N base–table forces).
+    it falls off the far end; it is 0.40 m wide and reaches 0.10 m past the red box on
+    either side, so the sideways part of the sweep (joint 1 moves the flange on a circle)
+    does not tip the box off its side edge.
+
+    Which boxes move is set by the drive, not by the scene: quasi-statically the contact
+    force along the heading equals the drive wheels' traction, at most
+    ``2 τ_wheel / r = 2 · 8 / 0.1 = 160 N`` (``WHEEL_TAU_MAX_Nm`` in ``wmm.py``) — more
+    than the 22 / 44 N that keep the 2.5 / 5 kg boxes sliding, less than the 177 N of the
+    20 kg box. Under PD the impact shoves the 20 kg box ~0.1 m, then the base stalls with
+    its wheels at the torque limit and keeps pressing (Scenario A.3); the light boxes are
+    pushed off the far end. With a 40 Nm drive the base shoves the 20 kg box off too.
+
+    The table top (0.45 m) is above the base top (0.40 m): when the push yaws the base (the
+    reaction acts ~0.45 m off its axis) the base corner passes under the table instead of
+    ramming the table edge or the yellow box (which gave 1000+ N base–table forces).
 
     Attributes:
         no_obstacle: leave out the table and both boxes.
@@ -237,6 +248,17 @@ class WMMSceneParams:
         wheel_mass_kg: mass of each wheel [kg].
         half_track_m: wheel y offset b (wheels at y = ±b) [m].
         wheel_friction: wheel–floor sliding friction.
+        wheel_spring_N_per_m: stiffness of each drive wheel's suspension, a passive slide
+            joint ``wheel_<side>_suspension`` (z, up = compression) between the base and the
+            wheel; 0 mounts the wheels rigidly. A real base keeps its drive wheels on the
+            floor with a sprung suspension; without one the push on the arm rocks the base on
+            its rear casters, the wheels bounce off the floor (at times every contact is
+            open) and spin with a fraction of their torque, and neither PD nor RABIC results
+            mean much.
+        wheel_preload_N: suspension force at zero deflection [N] (each wheel): ~70 % of
+            the ~1000 N robot weight on the two drive wheels.
+        wheel_travel_m: suspension travel (±) [m].
+        wheel_spring_damping_Ns_per_m: suspension damping [N s/m].
         wheel_armature_kg_m2: reflected rotor inertia of each geared wheel drive [kg m^2]
             (e.g. a 1e-4 kg m^2 rotor through a 30:1 gear). Without it a slipping wheel has
             only its own 0.01 kg m^2, and the paper's wheel kd = 24 is unstable at 1 ms
@@ -281,12 +303,15 @@ class WMMSceneParams:
         red_box_size_m: red box full size [m].
         red_box_mass_kg: red box mass [kg] (paper: 2.5, 5 or 20).
         red_box_friction: red box friction, given geom priority so it wins.
-        red_box_solref: MuJoCo ``solref`` of the red box's contacts (MuJoCo default).
+        red_box_solref: MuJoCo ``solref`` (time constant [s], damping ratio) of the red box's
+            contacts (it has geom priority, so it sets the robot–box and box–support
+            contacts): a padded box. MuJoCo's default 0.02 s gives a 465 N impact spike on
+            the 20 kg box, twice the force the stalled robot then keeps pressing with; 0.1 s
+            spreads the impact over ~0.1 s (peak ~250 N).
         caster_solref: MuJoCo ``solref`` of the caster–floor contacts. The default 0.1 s
-            (vs MuJoCo's 0.02 s) makes the casters sprung: at rest the drive wheels carry
-            ~85 % of the weight instead of ~1/3 with six rigid contacts. With rigid casters
-            the push on the arm moves the load onto the rear casters, the drive wheels
-            lose traction and spin, and the base yaws by 40–50° within 2 s of the impact.
+            (vs MuJoCo's 0.02 s) makes the casters sprung too; with the wheel suspension the
+            drive wheels carry ~73 % of the weight at rest (736 of ~1010 N) and keep
+            ~250–380 N each while the stalled base presses on the 20 kg box.
     """
 
     no_obstacle: bool = False
@@ -300,6 +325,10 @@ class WMMSceneParams:
     half_track_m: float = 0.25
     wheel_friction: float = 1.0
     wheel_armature_kg_m2: float = 0.1
+    wheel_spring_N_per_m: float = 20000.0
+    wheel_preload_N: float = 350.0
+    wheel_travel_m: float = 0.02
+    wheel_spring_damping_Ns_per_m: float = 1500.0
     caster_kind: str = "fixed_wheel"
     caster_radius_m: float = 0.03
     caster_width_m: float = 0.03
@@ -309,17 +338,17 @@ class WMMSceneParams:
     caster_y_m: float = 0.20
     caster_solref: _Vec2 = (0.1, 1.0)
     arm_yaw_rad: float = math.pi
-    table_xy_m: _Vec2 = (0.65, -0.70)
+    table_xy_m: _Vec2 = (0.65, -0.60)
     table_size_m: _Vec3 = (0.90, 0.50, 0.04)
     table_top_z_m: float = 0.45
-    yellow_box_xy_m: _Vec2 = (0.65, -0.50)
-    yellow_box_size_m: _Vec3 = (0.60, 0.30, 0.168)
+    yellow_box_xy_m: _Vec2 = (0.65, -0.45)
+    yellow_box_size_m: _Vec3 = (0.60, 0.40, 0.168)
     yellow_box_mass_kg: float = 25.0
     red_box_xy_m: _Vec2 = (0.72, -0.40)
     red_box_size_m: _Vec3 = (0.30, 0.20, 0.16)
     red_box_mass_kg: float = 2.5
     red_box_friction: float = 0.9
-    red_box_solref: _Vec2 = (0.02, 1.0)
+    red_box_solref: _Vec2 = (0.1, 1.0)
 
     def __post_init__(self) -> None:
         for name in (
@@ -336,6 +365,9 @@ class WMMSceneParams:
             "wheel_width_m",
             "wheel_mass_kg",
             "wheel_armature_kg_m2",
+            "wheel_preload_N",
+            "wheel_travel_m",
+            "wheel_spring_damping_Ns_per_m",
             "half_track_m",
             "caster_radius_m",
             "caster_width_m",
@@ -346,6 +378,10 @@ class WMMSceneParams:
             "red_box_mass_kg",
         ):
             _check_positive(name, (getattr(self, name),))
+        if not (math.isfinite(self.wheel_spring_N_per_m) and self.wheel_spring_N_per_m >= 0):
+            raise ParameterError(
+                "wheel_spring_N_per_m", f"got {self.wheel_spring_N_per_m!r}", "finite >= 0 (0: rigid)"
+            )
         for name in ("caster_solref", "red_box_solref"):
             _check_positive(name, getattr(self, name))
         for name in ("base_xy_m", "table_xy_m", "yellow_box_xy_m", "red_box_xy_m"):
@@ -428,8 +464,18 @@ def wmm_scene_xml(params: WMMSceneParams | None = None, *, no_obstacle: bool | N
                 f'{robot_geom} rgba="0.1 0.1 0.1 1"/>'
             )
     for joint, y in ((WHEEL_JOINTS[0], -p.half_track_m), (WHEEL_JOINTS[1], p.half_track_m)):
+        parts.append(f'<body name="{joint}_link" pos="0 {y:.10g} 0">')
+        if p.wheel_spring_N_per_m > 0:
+            # sprung drive wheel: slide joint z (up = compression), force k (springref − q)
+            # pushes the wheel down with the preload at q = 0
+            parts.append(
+                f'<joint name="{suspension_joint(joint)}" type="slide" axis="0 0 1" '
+                f'stiffness="{p.wheel_spring_N_per_m:.10g}" '
+                f'springref="{-p.wheel_preload_N / p.wheel_spring_N_per_m:.10g}" '
+                f'damping="{p.wheel_spring_damping_Ns_per_m:.10g}" '
+                f'range="{-p.wheel_travel_m:.10g} {p.wheel_travel_m:.10g}"/>'
+            )
         parts.append(
-            f'<body name="{joint}_link" pos="0 {y:.10g} 0">'
             f'<joint name="{joint}" type="hinge" axis="0 1 0" damping="0.01" '
             f'armature="{p.wheel_armature_kg_m2:.10g}"/>'
             f'<geom name="{joint}_geom" type="cylinder" fromto="0 {-w2:.10g} 0 0 {w2:.10g} 0" '
@@ -460,6 +506,11 @@ def wmm_scene_xml(params: WMMSceneParams | None = None, *, no_obstacle: bool | N
     )
     parts.append(f"</worldbody><actuator>{wheel_act}{arm.actuators}</actuator></mujoco>")
     return "".join(parts)
+
+
+def suspension_joint(wheel_joint: str) -> str:
+    """Name of the passive suspension slide of a drive wheel (``wheel_spring_N_per_m`` > 0)."""
+    return f"{wheel_joint}_suspension"
 
 
 def caster_joint(tag: str) -> str:

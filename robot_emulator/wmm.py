@@ -39,6 +39,12 @@ from robot_emulator.scenes import (
     wmm_scene_xml,
 )
 
+# Drive-wheel torque limit [Nm]: 2 τ / r = 160 N of traction for a ~105 kg robot (1.5 m/s²),
+# enough to drive the paper's trajectories, less than the 0.9 · 20 kg · g = 177 N that keeps
+# the 20 kg red box sliding (Scenario A.3: "the robot lacks sufficient actuation power to
+# sustain the motion and overcome friction"; see WMMSceneParams).
+WHEEL_TAU_MAX_Nm = 8.0
+
 # The paper's arm pose (θ1 = 0 at t = 0) with the wheels at zero.
 WMM_NOMINAL_Q_rad: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 1.7, -2.35, 0.0, 2.35, 0.23)
 
@@ -53,7 +59,7 @@ class WMMEmulator(MujocoRobot):
         no_obstacle: bool | None = None,
         robot_id: str = "wmm",
         scene_name: str | None = None,
-        wheel_tau_max_Nm: float = 40.0,
+        wheel_tau_max_Nm: float = WHEEL_TAU_MAX_Nm,
         wheel_dq_max_rad_per_s: float = 10.0,
         tau_rate_max_Nm_per_s: float = math.inf,
         arm_gravity_compensation: bool = True,

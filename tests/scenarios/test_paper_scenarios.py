@@ -46,11 +46,6 @@ def test_pd_pushes_the_heavy_box_without_toppling_it() -> None:
     assert m["box_toppled"] is False
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known gap: after joint 1's reference turns back (t = 4.17 s) and the drive wheels "
-    "lose traction, PD's final force on the 20 kg box is ~16 % of its impact peak, not >= 50 %",
-)
 def test_pd_keeps_pressing_the_heavy_box() -> None:
     m = metrics("A.3")
     assert m["final_contact_force_N"] >= 0.5 * m["peak_contact_force_N"]

@@ -60,6 +60,9 @@ def test_fr3_params_validated(kwargs: dict[str, object]) -> None:
         {"caster_friction": -0.1},
         {"caster_width_m": 0.0},
         {"red_box_solref": (0.02, -1.0)},
+        {"wheel_spring_N_per_m": -1.0},
+        {"wheel_preload_N": 0.0},
+        {"wheel_travel_m": float("nan")},
     ],
 )
 def test_wmm_params_validated(kwargs: dict[str, object]) -> None:
@@ -162,3 +165,41 @@ def test_wmm_trajectory_hits_red_box_with_link7_near_1p15s() -> None:
             assert 1.05 <= t <= 1.25
             return
     pytest.fail("no contact with the red box")
+
+
+def _wheel_floor_normal_N(m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:
+    f6 = np.zeros(6)
+    out = {"wheel_right": 0.0, "wheel_left": 0.0}
+    for i in range(d.ncon):
+        c = d.contact[i]
+        for name in out:
+            g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name + "_geom")
+            if g in (c.geom1, c.geom2):
+                mujoco.mj_contactForce(m, d, i, f6)
+                out[name] += f6[0]
+    return out
+
+
+def test_wmm_drive_wheels_are_sprung_and_carry_the_preload() -> None:
+    p = WMMSceneParams(no_obstacle=True)
+    m = mujoco.MjModel.from_xml_string(wmm_scene_xml(p))
+    for side in ("wheel_right", "wheel_left"):
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, side + "_suspension")
+        assert m.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE
+        np.testing.assert_allclose(m.jnt_axis[j], [0, 0, 1])
+        # the wheel hinge rides on the suspension: same body, passive slide, no actuator
+        assert m.jnt_bodyid[j] == m.jnt_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, side)]
+    assert m.nu == 9
+    d = mujoco.MjData(m)
+    for _ in range(1500):  # settle 1.5 s at rest
+        mujoco.mj_step(m, d)
+    loads = _wheel_floor_normal_N(m, d)
+    total_weight = float(np.sum(m.body_mass)) * 9.81
+    for side, load in loads.items():
+        assert 0.8 * p.wheel_preload_N < load < 1.2 * p.wheel_preload_N, (side, load)
+    assert sum(loads.values()) < total_weight  # the casters carry the rest
+    rigid = mujoco.MjModel.from_xml_string(
+        wmm_scene_xml(WMMSceneParams(no_obstacle=True, wheel_spring_N_per_m=0.0))
+    )
+    assert mujoco.mj_name2id(rigid, mujoco.mjtObj.mjOBJ_JOINT, "wheel_right_suspension") == -1
+    assert rigid.njnt == m.njnt - 2

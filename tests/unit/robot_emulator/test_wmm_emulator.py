@@ -10,7 +10,7 @@ import pytest
 
 from rabic_contract.robot import RobotState
 from robot_emulator import WMMEmulator, WMMSceneParams, fr3_model
-from robot_emulator.wmm import WMM_NOMINAL_Q_rad
+from robot_emulator.wmm import WHEEL_TAU_MAX_Nm, WMM_NOMINAL_Q_rad
 
 # Obstacles for the wheel tests: only the table, moved in front of the base; the (welded)
 # yellow box and the red box on it are parked far away.
@@ -51,10 +51,11 @@ def test_wheel_torque_clipped_without_rate_limit(free_wmm: WMMEmulator) -> None:
     free_wmm.reset()
     st = free_wmm.step(np.array([100.0, -100.0, 0, 0, 0, 0, 0, 0, 20.0]))
     assert st.torque_limited
-    np.testing.assert_allclose(st.tau_cmd_Nm, [40, -40, 0, 0, 0, 0, 0, 0, 12])
+    w = WHEEL_TAU_MAX_Nm
+    np.testing.assert_allclose(st.tau_cmd_Nm, [w, -w, 0, 0, 0, 0, 0, 0, 12])
     # wheels get no gravity term, the arm does
-    assert st.tau_measured_Nm[0] == 40.0
-    assert st.tau_measured_Nm[1] == -40.0
+    assert st.tau_measured_Nm[0] == w
+    assert st.tau_measured_Nm[1] == -w
     assert abs(st.tau_measured_Nm[5] - st.tau_cmd_Nm[5]) > 1.0
 
 
