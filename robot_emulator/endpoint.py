@@ -281,18 +281,20 @@ class RobotEndpoint:
             lease_holder=self.lease.holder,
         )
 
-    def _decode_control(self, payload: bytes) -> ControlMsg | None:
+    def _decode_control(self, payload: bytes) -> ControlMsg | DecodeError:
         try:
             return decode_control(payload)
         except DecodeError as exc:
             self.monitor.rejected.add(exc)
             self._rlog.warning("control", "rejected control message: %s", exc)
-            return None
+            return exc
 
     def _on_control_query(self, query: zenoh.Query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else b""
         msg = self._decode_control(payload)
-        if msg is None:
+        if isinstance(msg, DecodeError):
+            # the robot answers for the key (docs/protocol.md §6); the controller stays silent
+            query.reply_err(f"rejected control message: {msg}")
             return
         reply = self._handle(msg)
         if reply is not None:
@@ -300,7 +302,7 @@ class RobotEndpoint:
 
     def _on_control_put(self, sample: zenoh.Sample) -> None:
         msg = self._decode_control(sample.payload.to_bytes())
-        if msg is not None:
+        if not isinstance(msg, DecodeError):
             self._handle(msg)
 
     def close(self) -> None:

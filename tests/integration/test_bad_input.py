@@ -340,6 +340,18 @@ def test_second_controller_is_refused_and_the_lease_follows_its_holder(
     first = spawn("controller", "controller", "--robot", "fr3", "--hub", hub, "--rt")
     wait_for(lambda: health.last() is not None and health.last().lease_holder == HOLDER, 60.0, "the lease")
 
+    # an undecodable control query gets exactly one error reply, from the robot (zenoh adds
+    # a local "Timeout" for the controller's queryable, which answers only its own verbs)
+    n_bad = health.last().rejected.get("malformed", 0)
+    replies = list(
+        zsession.get(KEYS.control, payload=b"\x93not-a-control", target=zenoh.QueryTarget.ALL, timeout=2.0)
+    )
+    answers = [r for r in replies if r.ok is not None or r.err.payload.to_bytes() != b"Timeout"]
+    assert len(answers) == 1
+    assert answers[0].ok is None
+    assert answers[0].err.payload.to_bytes().decode().startswith("rejected control message: malformed")
+    wait_for(lambda: health.last().rejected.get("malformed", 0) > n_bad, 5.0, "the rejection counted")
+
     other = spawn("controller-other", "controller", "--robot", "fr3", "--id", "other", "--hub", hub)
     assert other.popen.wait(timeout=60) == 2
     assert (

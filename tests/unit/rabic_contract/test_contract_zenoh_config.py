@@ -30,6 +30,7 @@ from rabic_contract.messages import CommandMsg, MetaMsg, StateMsg
 from rabic_contract.zenoh_config import (
     DEFAULT_HUB_ENDPOINT,
     LOOPBACK_ANY_PORT,
+    REAL_TIME_QUEUE_BATCHES,
     SessionOpenError,
     ZenohOptions,
     add_zenoh_arguments,
@@ -359,3 +360,10 @@ def test_two_processes_with_default_options_exchange_state_and_command(
     assert 1 <= cmd.state_seq <= seq
     assert cmd.seq == cmd.state_seq + 1000
     np.testing.assert_array_equal(cmd.tau_Nm, -state.q_rad)
+
+
+@pytest.mark.parametrize("name", ["robot", "controller", "operator", "recorder", "viewer", "router"])
+def test_deploy_configs_keep_the_real_time_queue(name: str) -> None:
+    path = Path(__file__).resolve().parents[3] / "deploy" / "zenoh" / f"{name}.json5"
+    conf = zenoh.Config.from_file(path)
+    assert json.loads(conf.get_json("transport/link/tx/queue/size/real_time")) == REAL_TIME_QUEUE_BATCHES
