@@ -95,7 +95,7 @@ class RobotFeed:
         self._health_sub = session.declare_subscriber(
             self.keys.health, zenoh.handlers.RingChannel(HEALTH_RING)
         )
-        self._state_sub = session.declare_subscriber(self.keys.state, zenoh.handlers.RingChannel(1))
+        self._state_sub = session.declare_subscriber(self.keys.monitor, zenoh.handlers.RingChannel(1))
 
     def _capacity(self, rate_hz: float) -> int:
         return int(self._history_s * rate_hz * 1.25) + 16

@@ -3,6 +3,7 @@
 Per robot ``{robot}`` (see ``docs/protocol.md``)::
 
     rabic/{robot}/state       robot → controller, every tick        (put)
+    rabic/{robot}/monitor     robot → viewers, every 20th state     (put)
     rabic/{robot}/command     controller → robot, every tick        (put)
     rabic/{robot}/telemetry   controller → anyone, <= 50 Hz         (put)
     rabic/{robot}/health      robot → anyone, ~10 Hz                (put)
@@ -22,13 +23,18 @@ from rabic_contract.errors import ParameterError
 PREFIX = "rabic"
 
 STATE = "state"
+MONITOR = "monitor"
+MONITOR_DECIMATION = 20
+"""The robot puts every ``MONITOR_DECIMATION``-th ``state`` (those with ``seq % 20 == 0``:
+50 Hz at 1 kHz) also on ``monitor``, byte for byte: viewers subscribe there and their
+Zenoh sessions receive 50 messages a second instead of 1000."""
 COMMAND = "command"
 TELEMETRY = "telemetry"
 HEALTH = "health"
 META = "meta"
 CONTROL = "control"
 ALIVE = "alive"
-SUFFIXES = (STATE, COMMAND, TELEMETRY, HEALTH, META, CONTROL, ALIVE)
+SUFFIXES = (STATE, MONITOR, COMMAND, TELEMETRY, HEALTH, META, CONTROL, ALIVE)
 
 ALL_META = f"{PREFIX}/*/{META}"
 """Query this to get the ``meta`` of every robot reachable."""
@@ -110,11 +116,13 @@ class RobotKeys:
 
     Attributes:
         robot_id: the robot id (validated).
-        state, command, telemetry, health, meta, control, alive: the key expressions.
+        state, monitor, command, telemetry, health, meta, control, alive: the key
+            expressions.
     """
 
     robot_id: str
     state: str
+    monitor: str
     command: str
     telemetry: str
     health: str
@@ -134,6 +142,7 @@ class RobotKeys:
         return cls(
             robot_id=robot_id,
             state=f"{base}/{STATE}",
+            monitor=f"{base}/{MONITOR}",
             command=f"{base}/{COMMAND}",
             telemetry=f"{base}/{TELEMETRY}",
             health=f"{base}/{HEALTH}",

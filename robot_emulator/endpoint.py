@@ -27,7 +27,7 @@ from rabic_contract.codec import (
     encode_meta,
 )
 from rabic_contract.errors import DecodeError, RabicError
-from rabic_contract.keys import RobotKeys
+from rabic_contract.keys import MONITOR_DECIMATION, RobotKeys
 from rabic_contract.messages import (
     REJECT_FUTURE,
     REJECT_LEASE,
@@ -97,6 +97,10 @@ class RobotEndpoint:
             congestion_control=zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.REAL_TIME,
         )
+        # every MONITOR_DECIMATION-th state again, for viewers (ordinary priority, droppable)
+        self._monitor_pub = session.declare_publisher(
+            k.monitor, congestion_control=zenoh.CongestionControl.DROP
+        )
         self._health_pub = session.declare_publisher(k.health)
         n = meta.dof
         self._lock = threading.Lock()
@@ -132,6 +136,8 @@ class RobotEndpoint:
                 self._event.clear()
         t_send = time.monotonic_ns()
         self._state_pub.put(payload)
+        if seq % MONITOR_DECIMATION == 0:
+            self._monitor_pub.put(payload)
         return t_send
 
     @property
@@ -309,5 +315,5 @@ class RobotEndpoint:
         """Undeclare everything (the session stays open; its owner closes it)."""
         for entity in (self._ctl_sub, self._ctl_q, self._meta_q, self._cmd_sub, self._token):
             entity.undeclare()
-        for pub in (self._health_pub, self._state_pub):
+        for pub in (self._health_pub, self._state_pub, self._monitor_pub):
             pub.undeclare()

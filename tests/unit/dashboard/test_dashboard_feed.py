@@ -53,7 +53,7 @@ class _Session:
         self.subs: dict[str, _Sub] = {}
 
     def declare_subscriber(self, key: str, handler: Any) -> Any:
-        sub = _Sub(1 if key.endswith("/state") else 256)
+        sub = _Sub(1 if key.endswith("/monitor") else 256)
         self.subs[key.rsplit("/", 1)[1]] = sub
         return sub
 
@@ -128,8 +128,9 @@ def test_drain_decodes_everything_but_only_the_newest_state(meta: RobotMeta) -> 
     for k in range(5):
         session.subs["telemetry"].put(encode_telemetry(_telemetry(0.02 * k)))
     session.subs["telemetry"].put(b"\x81\xa1v\x09")  # a map with the wrong version
+    assert "state" not in session.subs  # the 1 kHz stream: the dashboard reads the 50 Hz copy
     for t in (0.1, 0.2, 0.3):
-        session.subs["state"].put(_state(t))  # a one-slot ring keeps the last
+        session.subs["monitor"].put(_state(t))  # a one-slot ring keeps the last
     session.subs["health"].put(_health(100, 100, 0))
     session.subs["health"].put(_health(200, 200, 4))
     taken = feed.drain(now_ns=123)

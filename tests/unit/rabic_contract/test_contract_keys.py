@@ -82,4 +82,4 @@ def test_robot_id_from_key() -> None:
 
 def test_robot_keys_validate_when_built_directly() -> None:
     with pytest.raises(ParameterError):
-        keys.RobotKeys("a/b", "", "", "", "", "", "", "")
+        keys.RobotKeys("a/b", "", "", "", "", "", "", "", "")

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import cast
 
@@ -33,6 +34,7 @@ from rabic_contract.codec import (
     encode_health,
 )
 from rabic_contract.errors import DecodeError
+from rabic_contract.keys import MONITOR_DECIMATION
 from rabic_contract.messages import (
     TAU_SANITY_NM,
     VERB_CLAIM,
@@ -438,3 +440,32 @@ def test_any_interleaving_applies_only_commands_for_the_newest_state(
                 assert (got[0].tolist() if got is not None else None) == taken
     finally:
         ep.close()
+
+
+def test_every_twentieth_state_is_copied_to_monitor(session: zenoh.Session, robot: Robot) -> None:
+    n = 3 * MONITOR_DECIMATION  # seq 0 .. 59
+    got: dict[str, list[bytes]] = {"state": [], "monitor": []}
+    done = {"state": threading.Event(), "monitor": threading.Event()}
+
+    def collect(key: str, expected: int) -> Callable[[zenoh.Sample], None]:
+        def on_sample(s: zenoh.Sample) -> None:
+            got[key].append(s.payload.to_bytes())
+            if len(got[key]) == expected:
+                done[key].set()
+
+        return on_sample
+
+    subs = [
+        session.declare_subscriber(robot.ep.keys.state, collect("state", n)),
+        session.declare_subscriber(robot.ep.keys.monitor, collect("monitor", 3)),
+    ]
+    try:
+        for _ in range(n):
+            robot.publish()
+        assert done["state"].wait(5.0) and done["monitor"].wait(5.0)
+    finally:
+        for sub in subs:
+            sub.undeclare()
+    assert robot.ep.keys.monitor == "rabic/fr3/monitor"
+    states = got["state"]  # byte for byte the states with seq 0, 20, 40
+    assert got["monitor"] == [states[0], states[MONITOR_DECIMATION], states[2 * MONITOR_DECIMATION]]
