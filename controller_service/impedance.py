@@ -19,7 +19,8 @@ FloatArray = NDArray[np.float64]
 class ReferenceModel:
     """Per-joint reference impedance model producing θr, θ̇r, θ̈r.
 
-    Buffers are owned by the model and overwritten by :meth:`update`; copy to keep.
+    Buffers are owned by the model (:attr:`ref` may be given) and overwritten by
+    :meth:`update`; copy to keep.
 
     Attributes:
         state: rows δ = θr − θd [rad], δ̇ [rad/s], δ̈ [rad/s^2], shape (3, dof).
@@ -27,19 +28,25 @@ class ReferenceModel:
         delta, delta_dot, delta_ddot, theta_r, theta_r_dot, theta_r_ddot: row views.
     """
 
-    def __init__(self, params: ImpedanceParams) -> None:
+    def __init__(self, params: ImpedanceParams, ref: FloatArray | None = None) -> None:
+        """Set up the model; ``ref``: array of shape (3, dof) to keep :attr:`ref` in (default: new)."""
         n = params.dof
+        if ref is not None and ref.shape != (3, n):
+            raise ValueError(f"ref has shape {ref.shape}, expected (3, {n})")
         self.params = params
         inv_Mr = 1.0 / np.asarray(params.Mr, dtype=np.float64)
         self._inv_Mr = inv_Mr
-        self._KB = np.vstack([np.asarray(params.Kr), np.asarray(params.Br)]) * inv_Mr
+        self._unit_Mr = bool(np.all(inv_Mr == 1.0))  # Mr = I: τext/Mr is τext itself
+        self._neg_KB = -np.vstack([np.asarray(params.Kr), np.asarray(params.Br)]) * inv_Mr
         self._tau_d_over_Mr = np.asarray(params.tau_d, dtype=np.float64) * inv_Mr
+        self._any_tau_d = bool(np.any(self._tau_d_over_Mr != 0.0))
         self.state = np.zeros((3, n))
         self.delta = self.state[0]
         self.delta_dot = self.state[1]
         self.delta_ddot = self.state[2]
         self._pos_vel = self.state[0:2]
-        self.ref = np.zeros((3, n))
+        self.ref = np.zeros((3, n)) if ref is None else ref
+        self.ref.fill(0.0)
         self.theta_r = self.ref[0]
         self.theta_r_dot = self.ref[1]
         self.theta_r_ddot = self.ref[2]
@@ -64,13 +71,20 @@ class ReferenceModel:
 
         Call :meth:`advance` afterwards to integrate δ over one period.
         """
-        # δ̈ = τd/Mr − τext/Mr − (Kr δ + Br δ̇)/Mr
+        # δ̈ = τd/Mr − τext/Mr − (Kr δ + Br δ̇)/Mr, summed as
+        # (−Kr/Mr δ + −Br/Mr δ̇) − τext/Mr (+ τd/Mr): the same numbers (negation is exact),
+        # without a subtraction from τd = 0
         dd = self.delta_ddot
-        np.multiply(self._KB, self._pos_vel, out=self._tmp2)
-        np.add(*self._tmp2_rows, out=dd)
-        np.multiply(tau_ext_Nm, self._inv_Mr, out=self._tmp)
-        dd += self._tmp
-        np.subtract(self._tau_d_over_Mr, dd, out=dd)
+        kb_rows = self._tmp2_rows
+        np.multiply(self._neg_KB, self._pos_vel, out=self._tmp2)
+        np.add(kb_rows[0], kb_rows[1], out=dd)
+        if self._unit_Mr:
+            dd -= tau_ext_Nm
+        else:
+            np.multiply(tau_ext_Nm, self._inv_Mr, out=self._tmp)
+            dd -= self._tmp
+        if self._any_tau_d:
+            dd += self._tau_d_over_Mr
         np.add(theta_d3, self.state, out=self.ref)
 
     def advance(self, dt_s: float) -> None:
@@ -80,4 +94,4 @@ class ReferenceModel:
             self._step = np.array([[1.0, dt_s, dt_s * dt_s], [0.0, 1.0, dt_s]])
         # [δ; δ̇] ← [[1, Δt, Δt²], [0, 1, Δt]] [δ; δ̇; δ̈]  (δ̇ first, then δ with the new δ̇)
         np.matmul(self._step, self.state, out=self._tmp2)
-        self._pos_vel[:] = self._tmp2
+        self._pos_vel[...] = self._tmp2

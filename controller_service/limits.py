@@ -19,19 +19,24 @@ class TorqueLimiter:
         limited: per joint, whether the last call changed the command.
     """
 
-    def __init__(self, params: LimitParams, dt_s: float) -> None:
+    def __init__(self, params: LimitParams, dt_s: float, last_Nm: FloatArray | None = None) -> None:
+        """Set up the limiter; ``last_Nm``: array to keep :attr:`last_Nm` in (default: new)."""
         assert params.tau_rate_max_Nm_per_s is not None
         self.params = params
         self._tau_max = np.asarray(params.tau_max_Nm, dtype=np.float64)
         self._step_max = np.asarray(params.tau_rate_max_Nm_per_s, dtype=np.float64) * dt_s
         self._rate = params.rate_limited
         n = params.dof
-        self.last_Nm = np.zeros(n)
+        if last_Nm is not None and last_Nm.shape != (n,):
+            raise ValueError(f"last_Nm has shape {last_Nm.shape}, expected ({n},)")
+        self.last_Nm = np.zeros(n) if last_Nm is None else last_Nm
+        self.last_Nm.fill(0.0)
         self.limited = np.zeros(n, dtype=bool)
         self.any_limited = False
         self._neg_tau_max = -self._tau_max
-        self._lo = np.zeros(n)
-        self._hi = np.zeros(n)
+        # bounds of the next output (fixed at ∓τmax without a rate limit)
+        self._lo = self._neg_tau_max.copy()
+        self._hi = self._tau_max.copy()
 
     def reset(self, tau_prev_Nm: FloatArray | None = None) -> None:
         """Start from the torque the robot currently applies (default zero)."""
@@ -44,17 +49,21 @@ class TorqueLimiter:
 
     def apply(self, tau_Nm: FloatArray) -> FloatArray:
         """Limit ``tau_Nm`` in place and return it; updates :attr:`limited`, :attr:`last_Nm`."""
+        tau_Nm[...] = self.limit(tau_Nm)
+        return tau_Nm
+
+    def limit(self, tau_Nm: FloatArray) -> FloatArray:
+        """Limit ``tau_Nm`` into :attr:`last_Nm` (``tau_Nm`` is left as is) and return that."""
         last = self.last_Nm
+        lo, hi = self._lo, self._hi
         if self._rate:
-            lo, hi = self._lo, self._hi
             np.subtract(last, self._step_max, out=lo)
             np.maximum(lo, self._neg_tau_max, out=lo)
             np.add(last, self._step_max, out=hi)
             np.minimum(hi, self._tau_max, out=hi)
-            np.clip(tau_Nm, lo, hi, out=last)
-        else:
-            np.clip(tau_Nm, self._neg_tau_max, self._tau_max, out=last)
+        # clip(τ, lo, hi); np.clip itself costs three times as much on a few joints
+        np.maximum(tau_Nm, lo, out=last)
+        np.minimum(last, hi, out=last)
         np.not_equal(tau_Nm, last, out=self.limited)
-        self.any_limited = bool(self.limited.any())
-        tau_Nm[:] = last
-        return tau_Nm
+        self.any_limited = any(self.limited.tolist())  # on a few joints far cheaper than .any()
+        return last

@@ -26,13 +26,14 @@ class PDController:
         self.dt_s = dt_s
         self.trajectory = trajectory
         self._traj = trajectory.evaluator()
-        self.limiter = TorqueLimiter(params.limits, dt_s)
+        self.tau = np.zeros(n)
+        self.limiter = TorqueLimiter(params.limits, dt_s, last_Nm=self.tau)
         self._kp = np.asarray(params.kp, dtype=np.float64)
         self._kd = np.asarray(params.kd, dtype=np.float64)
         self.theta_d = self._traj.q
         self.theta_r = self._traj.q
         self.e = np.zeros(n)
-        self.tau = np.zeros(n)
+        self._v = np.zeros(n)
         self._tmp = np.zeros(n)
 
     @property
@@ -51,8 +52,7 @@ class PDController:
     ) -> None:
         """(Re)start; PD has no integrators, the rate limiter starts from ``tau_prev``."""
         del t_s, q_rad, dq_rad_per_s, align_reference
-        self.limiter.reset(tau_prev_Nm)
-        self.tau[:] = self.limiter.last_Nm
+        self.limiter.reset(tau_prev_Nm)  # self.tau is its last_Nm
 
     def compute(
         self, t_s: float, q_rad: FloatArray, dq_rad_per_s: FloatArray, tau_ext_Nm: FloatArray
@@ -63,8 +63,9 @@ class PDController:
         traj.evaluate(t_s)
         self.theta_d = traj.q
         np.subtract(traj.q, q_rad, out=self.e)
-        np.multiply(self._kp, self.e, out=self.tau)
+        v = self._v
+        np.multiply(self._kp, self.e, out=v)
         np.subtract(traj.dq, dq_rad_per_s, out=self._tmp)
         self._tmp *= self._kd
-        self.tau += self._tmp
-        return self.limiter.apply(self.tau)
+        v += self._tmp
+        return self.limiter.limit(v)  # into self.tau

@@ -50,9 +50,13 @@ class SineTrajectory:
         """Number of joints."""
         return len(self.offset_rad)
 
-    def evaluator(self) -> TrajectoryEvaluator:
-        """A stateful evaluator with its own output buffers (one per control loop)."""
-        return TrajectoryEvaluator(self)
+    def evaluator(self, out: FloatArray | None = None) -> TrajectoryEvaluator:
+        """A stateful evaluator with its own output buffers (one per control loop).
+
+        Args:
+            out: array of shape (3, dof) to evaluate into (default: a new one).
+        """
+        return TrajectoryEvaluator(self, out)
 
 
 class TrajectoryEvaluator:
@@ -63,53 +67,79 @@ class TrajectoryEvaluator:
         q, dq, ddq: views of the rows of :attr:`out`.
     """
 
-    def __init__(self, traj: SineTrajectory) -> None:
+    def __init__(self, traj: SineTrajectory, out: FloatArray | None = None) -> None:
         self.traj = traj
         n = traj.dof
+        if out is not None and out.shape != (3, n):
+            raise ParameterError("out", f"shape {out.shape}", f"shape (3, {n})")
         off = np.asarray(traj.offset_rad, dtype=np.float64)
         amp = np.asarray(traj.amplitude_rad, dtype=np.float64)
         w = np.asarray(traj.omega_rad_per_s, dtype=np.float64)
         self._w = w
-        self._smooth = np.asarray(traj.smooth_start, dtype=bool)
-        self._any_smooth = bool(self._smooth.any())
-        self._smooth_idx = [int(i) for i in np.flatnonzero(self._smooth)]
+        smooth = np.asarray(traj.smooth_start, dtype=bool)
+        self._any_smooth = bool(smooth.any())
+        # (joint, ω, offset) of the smooth-start joints, as Python floats for the scalar math
+        self._smooth_joints = [(int(i), float(w[i]), float(off[i])) for i in np.flatnonzero(smooth)]
         # sin(ωt + [0, π/2, π]) = [sin, cos, −sin]; scaled by [a, aω, aω²], plus [off, 0, 0].
+        self._shift = (0.0, 0.5 * np.pi, np.pi)
         self._w3 = np.tile(w, (3, 1))
-        self._shift3 = np.array([[0.0], [0.5 * np.pi], [np.pi]]) * np.ones((1, n))
+        self._shift3 = np.array([[v] for v in self._shift]) * np.ones((1, n))
         self._coef3 = np.vstack([amp, amp * w, amp * w * w])
         self._off3 = np.vstack([off, np.zeros(n), np.zeros(n)])
-        self.out = np.zeros((3, n))
+        self.out = np.zeros((3, n)) if out is None else out
         self.q = self.out[0]
         self.dq = self.out[1]
         self.ddq = self.out[2]
         self._ph = np.zeros((3, n))
-        self._raw = np.zeros((3, n))
+        # Held joints (no amplitude, no frequency) always evaluate to (offset, 0, 0). If every
+        # other joint has the smooth start (the paper's FR3 sweep moves one joint), evaluate
+        # only those, with scalar math: the same operations as the vectorised path, without
+        # its five numpy calls; the held joints keep the values written here.
+        held = (amp == 0.0) & (w == 0.0) & ~((off == 0.0) & np.signbit(off))  # −0.0 + 0 is +0
+        self._scalar_only = bool(np.all(held | smooth))
+        self._scalar_joints = [
+            (int(i), float(w[i]), float(c[0]), float(c[1]), float(c[2]), float(off[i]))
+            for i, c in zip(np.flatnonzero(~held), self._coef3.T[~held], strict=True)
+        ]
+        self._evaluate_vectorised(0.0)
 
     def evaluate(self, t_s: float) -> None:
         """Fill :attr:`out` (θd, θ̇d, θ̈d) at time ``t_s`` [s]."""
+        if not self._scalar_only:
+            self._evaluate_vectorised(t_s)
+            return
+        out = self.out
+        s0, s1, s2 = self._shift
+        for i, w, a, aw, aw2, off in self._scalar_joints:
+            wt = w * t_s
+            g, dg, ddg = a * math.sin(wt + s0), aw * math.sin(wt + s1), aw2 * math.sin(wt + s2)
+            self._smooth_start(out, i, w, off, t_s, g, dg, ddg)
+
+    def _evaluate_vectorised(self, t_s: float) -> None:
         ph = self._ph
         np.multiply(self._w3, t_s, out=ph)
         ph += self._shift3
         np.sin(ph, out=ph)
         ph *= self._coef3
         np.add(ph, self._off3, out=self.out)
-        if not self._any_smooth:
-            return
-        # f = g·s with g = a sin(ωt), s = 1 − e^(−ωt)(1 + ωt):
-        # f' = g' s + g s',  f'' = g'' s + 2 g' s' + g s''   (scalar math: few such joints)
         out = self.out
-        off = self._off3[0]
-        for i in self._smooth_idx:
-            w = float(self._w[i])
-            wt = w * t_s
-            ex = math.exp(-wt)
-            sm = 1.0 - ex * (1.0 + wt)
-            dsm = w * w * t_s * ex
-            ddsm = w * w * ex * (1.0 - wt)
-            g, dg, ddg = float(ph[0, i]), float(ph[1, i]), float(ph[2, i])
-            out[0, i] = off[i] + g * sm
-            out[1, i] = dg * sm + g * dsm
-            out[2, i] = ddg * sm + 2.0 * dg * dsm + g * ddsm
+        for i, w, off in self._smooth_joints:
+            self._smooth_start(out, i, w, off, t_s, ph.item(0, i), ph.item(1, i), ph.item(2, i))
+
+    @staticmethod
+    def _smooth_start(
+        out: FloatArray, i: int, w: float, off: float, t_s: float, g: float, dg: float, ddg: float
+    ) -> None:
+        """Column ``i`` of :attr:`out` for θd = off + g·s, g = a sin(ωt) (g, g', g'' given)."""
+        # s = 1 − e^(−ωt)(1 + ωt);  f = g·s:  f' = g' s + g s',  f'' = g'' s + 2 g' s' + g s''
+        wt = w * t_s
+        ex = math.exp(-wt)
+        sm = 1.0 - ex * (1.0 + wt)
+        dsm = w * w * t_s * ex
+        ddsm = w * w * ex * (1.0 - wt)
+        out[0, i] = off + g * sm
+        out[1, i] = dg * sm + g * dsm
+        out[2, i] = ddg * sm + 2.0 * dg * dsm + g * ddsm
 
 
 def paper_wmm_trajectory(t_f_s: float = 2.5) -> SineTrajectory:

@@ -55,15 +55,20 @@ def run_loop(backend: MujocoRobot | RobotBackend, ctrl: Controller, steps: int, 
     """The closed loop: state k → command k → step. Returns the loop's wall time [s]."""
     state = backend.state()
     ctrl.reset(state.time_s, state.q_rad, state.dq_rad_per_s, state.tau_cmd_Nm, align_reference=False)
+    log.attach(state, ctrl)  # one slice assignment per block of buffers and tick
+    record_state, record_controller = log.record_state, log.record_controller
+    compute, step, observe, scene = ctrl.compute, backend.step, backend.scene_observation, log.scene
     t0 = time.perf_counter()
     for k in range(steps):
-        log.record_state(k, state)
+        record_state(k, state)
         if k % SCENE_DECIMATION == 0:
-            log.scene.append(backend.scene_observation())
-        tau = ctrl.compute(state.time_s, state.q_rad, state.dq_rad_per_s, state.tau_ext_Nm)
-        log.record_controller(k, ctrl)
-        state = backend.step(tau)
-    return time.perf_counter() - t0
+            scene.append(observe())
+        tau = compute(state.time_s, state.q_rad, state.dq_rad_per_s, state.tau_ext_Nm)
+        record_controller(k, ctrl)
+        state = step(tau)
+    wall = time.perf_counter() - t0
+    log.check_attached()
+    return wall
 
 
 def run_inprocess(

@@ -62,9 +62,11 @@ class ContactForces:
         self._nv = model.nv
         robot = robot_geoms.astype(bool)
         env = ~robot & ~excluded_geoms.astype(bool)
-        self._robot = robot.copy()
-        # relevant[g1, g2]: one robot geom and one non-excluded environment geom.
-        self._relevant = (robot[:, None] & env[None, :]) | (env[:, None] & robot[None, :])
+        self._robot: list[bool] = robot.tolist()
+        # relevant[g1][g2]: one robot geom and one non-excluded environment geom. Nested
+        # lists: testing a handful of Python int pairs is cheaper than numpy fancy indexing.
+        relevant = (robot[:, None] & env[None, :]) | (env[:, None] & robot[None, :])
+        self._relevant: list[list[bool]] = relevant.tolist()
         self.qfrc_env = np.zeros(model.nv)
         self.force_on_env_N = np.zeros(3)
         self.force_on_tracked_N = np.zeros(3)
@@ -74,7 +76,11 @@ class ContactForces:
         self._tracked = (tracked.astype(bool) & env).tolist()
         self._tmp_nv = np.zeros(model.nv)
         self._f6 = np.zeros(6)
+        self._f6_xyz = self._f6[:3]
         self._f3 = np.zeros(3)
+        # elliptic cones: a contact's force in its frame is its efc_force rows themselves
+        # (what mj_contactForce copies), the first three being normal, tangent1, tangent2
+        self._elliptic = not mujoco.mj_isPyramidal(model)
 
     def update(self, data: mujoco.MjData) -> float:
         """Recompute the forces from the current constraint arrays.
@@ -85,45 +91,54 @@ class ContactForces:
         Returns:
             Magnitude of the summed robot–environment contact force [N].
         """
-        self.qfrc_env.fill(0.0)
-        self.force_on_env_N.fill(0.0)
-        self.force_on_tracked_N.fill(0.0)
-        self.n_contacts = 0
-        ncon = data.ncon
-        if ncon == 0:
+        if self.n_contacts:  # only an update that found contacts leaves non-zero sums
+            self.qfrc_env.fill(0.0)
+            self.force_on_env_N.fill(0.0)
+            self.force_on_tracked_N.fill(0.0)
+            self.n_contacts = 0
+        if data.ncon == 0:
             return 0.0
         contacts = data.contact
-        g1 = contacts.geom1
-        g2 = contacts.geom2
-        relevant = self._relevant[g1, g2]
-        if not relevant.any():
+        pairs = contacts.geom.tolist()  # [[geom1, geom2], ...]
+        relevant = self._relevant
+        for g1, g2 in pairs:
+            if relevant[g1][g2]:
+                break
+        else:  # the common case: no robot-environment contact
             return 0.0
+        hits = [i for i, (g1, g2) in enumerate(pairs) if relevant[g1][g2]]
         nv = self._nv
-        efc_J = data.efc_J[: data.nefc * nv].reshape(data.nefc, nv)
+        efc_J = data.efc_J
         efc_force = data.efc_force
-        addresses = contacts.efc_address.tolist()
-        dims = contacts.dim.tolist()
+        addresses = contacts.efc_address
+        dims = contacts.dim
         frames = contacts.frame
-        robot_is_g1 = self._robot[g1].tolist()
+        robot, tracked = self._robot, self._tracked
         f3, tmp, total = self._f3, self._tmp_nv, self.force_on_env_N
-        for i in relevant.nonzero()[0].tolist():
-            adr = addresses[i]
+        for i in hits:
+            adr = int(addresses[i])
             if adr < 0:  # contact not included in the constraint set
                 continue
-            end = adr + dims[i]
-            np.dot(efc_force[adr:end], efc_J[adr:end], out=tmp)
+            dim = int(dims[i])
+            end = adr + dim
+            np.dot(efc_force[adr:end], efc_J[adr * nv : end * nv].reshape(dim, nv), out=tmp)
             self.qfrc_env += tmp
-            mujoco.mj_contactForce(self._model, data, i, self._f6)
-            # frame rows: normal (geom1 -> geom2), tangent1, tangent2; f6 = force on geom2.
+            if self._elliptic and dim >= 3:
+                f_xyz = efc_force[adr : adr + 3]
+            else:
+                mujoco.mj_contactForce(self._model, data, i, self._f6)
+                f_xyz = self._f6_xyz
+            # frame rows: normal (geom1 -> geom2), tangent1, tangent2; f = force on geom2.
             # If the robot is geom1, the environment (geom2) gets +f, else -f.
-            np.dot(self._f6[:3], frames[i].reshape(3, 3), out=f3)
-            if robot_is_g1[i]:
-                env_geom = int(g2[i])
+            np.dot(f_xyz, frames[i].reshape(3, 3), out=f3)
+            g1, g2 = pairs[i]
+            if robot[g1]:
+                env_geom = g2
             else:
                 np.negative(f3, out=f3)
-                env_geom = int(g1[i])
+                env_geom = g1
             total += f3  # f3 is now the force on the environment geom
-            if self._tracked[env_geom]:
+            if tracked[env_geom]:
                 self.force_on_tracked_N += f3
             self.n_contacts += 1
         return math.sqrt(total[0] * total[0] + total[1] * total[1] + total[2] * total[2])

@@ -5,7 +5,8 @@ One :meth:`MujocoRobot.step` is one 1 ms control period:
 1. check the user torque (finite, shape) — a bad command raises and changes nothing;
 2. clip it to ``±τmax`` and (if set) its change to ``τ̇max · Δt`` from the last applied torque;
 3. add the robot's own gravity compensation ``g(q)`` on the arm joints (gravity only, exact
-   at the current configuration, from a scratch ``MjData`` with zero velocity);
+   at the current configuration: ``mj_rne`` on a scratch ``MjData`` with zero velocity, fed
+   the body inertias and motion axes that the last ``mj_step1`` computed at this ``q``);
 4. ``mj_step2`` (actuation, constraint solve, integration), then read the robot–environment
    contact forces from the ``efc`` arrays (see :mod:`robot_emulator.contact`);
 5. ``mj_step1`` at the new state (kinematics, collisions), then fill the state.
@@ -117,7 +118,7 @@ def _joint_view(buffer: FloatArray, idx: NDArray[np.intp]) -> FloatArray | None:
 
 def _gather(view: FloatArray | None, buffer: FloatArray, idx: NDArray[np.intp], out: FloatArray) -> None:
     if view is not None:
-        np.copyto(out, view)
+        out[...] = view  # a slice assignment: cheaper than np.copyto on a few values
     else:
         np.take(buffer, idx, out=out)
 
@@ -149,7 +150,7 @@ class MujocoRobot:
         m = mujoco.MjModel.from_xml_string(xml)
         self._m = m
         self._d = mujoco.MjData(m)
-        self._grav_data = mujoco.MjData(m)  # scratch: q copied in, qvel stays zero
+        self._grav_data = mujoco.MjData(m)  # scratch for g(q): qvel, cvel, cdof_dot stay zero
         self.dof = len(spec.joint_names)
         dt = float(m.opt.timestep)
         self._dt = dt
@@ -180,44 +181,75 @@ class MujocoRobot:
         tracked = np.asarray(m.geom_bodyid) == obstacle if obstacle >= 0 else None
         self._contacts = ContactForces(m, robot_geoms, floor, tracked)
 
-        self._limiter = TorqueLimiter(np.array(spec.tau_max_Nm), np.array(spec.tau_rate_max_Nm_per_s), dt)
+        # Per-step buffers. The state's joint arrays are the rows of one (5, dof) array
+        # (q, dq, tau_cmd, tau_measured, tau_ext: a logger copies them in one go); the applied
+        # and the measured torque are written straight into theirs (a rejected command
+        # raises before either is touched).
+        n = self.dof
+        rows = np.zeros((5, n))
+        self._state = RobotState(
+            dof=n,
+            q_rad=rows[0],
+            dq_rad_per_s=rows[1],
+            tau_cmd_Nm=rows[2],
+            tau_measured_Nm=rows[3],
+            tau_ext_Nm=rows[4],
+        )
+        self._limiter = TorqueLimiter(
+            np.array(spec.tau_max_Nm),
+            np.array(spec.tau_rate_max_Nm_per_s),
+            dt,
+            applied_Nm=self._state.tau_cmd_Nm,
+        )
         self._alpha = 1.0 - math.exp(-2.0 * math.pi * spec.tau_ext_cutoff_Hz * dt)
         self._decay = 1.0 - self._alpha
+        self._neg_alpha = -self._alpha
 
         # Fixed-size views into MjData (its buffers never move).
         d = self._d
         self._ctrl = d.ctrl
+        gd = self._grav_data
+        self._grav_copies = ((gd.cinert, d.cinert), (gd.cdof, d.cdof))  # (scratch, live) pairs
         self._q_view = _joint_view(d.qpos, self._qadr)
         self._dq_view = _joint_view(d.qvel, self._vadr)
         self._arm_base = _id(m, mujoco.mjtObj.mjOBJ_BODY, spec.arm_base_body)
         site = _id(m, mujoco.mjtObj.mjOBJ_SITE, spec.ee_site)
-        self._R0 = d.xmat[self._arm_base].reshape(3, 3)
+        self._R0T = d.xmat[self._arm_base].reshape(3, 3).T
         self._p0 = d.xpos[self._arm_base]
         self._Rs = d.site_xmat[site].reshape(3, 3)
         self._ps = d.site_xpos[site]
 
         self._obstacle_pos0 = np.zeros(3)
+        self._obstacle_disp = np.zeros(3)
         self._obstacle_min_half_m = 0.0
+        self._obstacle_z_min_m = 0.0  # "on its support" while its centre stays above
         if self._obstacle is not None:
             g = int(m.body_geomadr[self._obstacle])
             self._obstacle_min_half_m = float(np.min(m.geom_size[g]))
 
-        # Per-step buffers.
-        n = self.dof
-        self._tau_cmd = np.zeros(n)
-        self._tau_meas = np.zeros(n)
+        self._tau_cmd = self._state.tau_cmd_Nm  # also the limiter's applied_Nm
+        self._tau_meas = self._state.tau_measured_Nm
         self._grav = np.zeros(n)
         self._ext_raw = np.zeros(n)
         self._ext_tmp = np.zeros(n)
         self._rne = np.zeros(m.nv)
         self._rne_view = _joint_view(self._rne, self._vadr)
-        self._p_tmp = np.zeros(3)
+        self._qfrc_view = _joint_view(self._contacts.qfrc_env, self._vadr)
         self._brake_rhs = np.zeros((n, m.nv))
         self._brake_rhs[self._cmd_rows, self._vadr] = 1.0
         self._brake_sol = np.zeros((n, m.nv))
         self._brake_D = np.zeros(n)
-        self._state = RobotState(dof=n)
-        self._pose = self._state.pose_ee.reshape(4, 4).T  # column-major view of pose_ee
+        # flange pose in the arm base: R0ᵀ [Rs | ps − p0] in one product, into the top 3 rows
+        # of the column-major 4x4 pose_ee
+        self._pose_rhs = np.zeros((3, 4))
+        self._pose_rhs_R = self._pose_rhs[:, :3]
+        self._pose_rhs_p = self._pose_rhs[:, 3]
+        self._pose_top = self._state.pose_ee.reshape(4, 4).T[:3]
+        self._ext_zero = True  # tau_ext is all zero: its decay can be skipped
+        self._pose_R = self._pose_top[:, :3]
+        self._pose_p = self._pose_top[:, 3]
+        # an arm base welded to the world at the origin, unrotated: pose = [Rs | ps] itself
+        self._base_is_world = False
 
         self._meta = RobotMeta(
             robot_id=spec.robot_id,
@@ -290,13 +322,20 @@ class MujocoRobot:
         self._place_initial(q, dq)
         self._limiter.reset()
         self._state.tau_ext_Nm.fill(0.0)
+        self._ext_zero = True  # tau_ext is all zero: its decay can be skipped
         self._tau_cmd.fill(0.0)
         self._tau_meas.fill(0.0)
         self._state.tick = 0
         self._state.contact_force_N = 0.0
         mujoco.mj_step1(m, d)
+        self._base_is_world = bool(
+            int(m.body_weldid[self._arm_base]) == 0
+            and np.array_equal(d.xmat[self._arm_base], np.eye(3).ravel())
+            and not np.any(d.xpos[self._arm_base])
+        )
         if self._obstacle is not None:
             np.copyto(self._obstacle_pos0, d.xpos[self._obstacle])
+            self._obstacle_z_min_m = float(self._obstacle_pos0[2] - 0.5 * self._obstacle_min_half_m)
         self._fill_state(limited=False)
         return self._state
 
@@ -317,8 +356,7 @@ class MujocoRobot:
             ParameterError: (a ``ValueError``) on a wrong shape or non-finite entries;
                 nothing is changed then.
         """
-        self._limiter.check(tau_Nm)
-        limited = self._limiter.apply(tau_Nm, self._tau_cmd)
+        limited = self._limiter.check_and_apply(tau_Nm, self._tau_cmd)
         self._advance(self._grav_mask if self._any_grav else None)
         self._state.tick += 1
         self._fill_state(limited)
@@ -381,13 +419,18 @@ class MujocoRobot:
         d = self._d
         b = self._obstacle
         pos = d.xpos[b]
-        cos_tilt = float(np.clip(d.xmat[b][8], -1.0, 1.0))
+        cos_tilt = float(d.xmat[b, 8])
+        if cos_tilt == cos_tilt:  # clip to [-1, 1] (NaN passes)
+            cos_tilt = min(1.0, max(-1.0, cos_tilt))
+        disp = self._obstacle_disp
+        np.subtract(pos, self._obstacle_pos0, out=disp)
+        pos_m = pos.tolist()
         obs.update(
-            box_pos_m=[float(v) for v in pos],
-            box_quat=[float(v) for v in d.xquat[b]],
+            box_pos_m=pos_m,
+            box_quat=d.xquat[b].tolist(),
             box_tilt_deg=math.degrees(math.acos(cos_tilt)),
-            box_on_support=bool(pos[2] >= self._obstacle_pos0[2] - 0.5 * self._obstacle_min_half_m),
-            box_displacement_m=float(np.linalg.norm(pos - self._obstacle_pos0)),
+            box_on_support=bool(pos_m[2] >= self._obstacle_z_min_m),
+            box_displacement_m=math.sqrt(float(disp.dot(disp))),  # = np.linalg.norm(disp)
             box_contact_force_N=self._contacts.tracked_force_N,
         )
         return obs
@@ -412,7 +455,10 @@ class MujocoRobot:
             qfrc_env: shape (nv,).
             out: shape (dof,).
         """
-        np.take(qfrc_env, self._vadr, out=out)
+        if qfrc_env is self._contacts.qfrc_env and self._qfrc_view is not None:
+            out[...] = self._qfrc_view  # contiguous joints: a slice copy, cheaper than take
+        else:
+            np.take(qfrc_env, self._vadr, out=out)
 
     def _brake_grav_mask(self) -> FloatArray:
         """Joints that get gravity compensation while braking (default: as in ``step``)."""
@@ -426,51 +472,71 @@ class MujocoRobot:
             raise ParameterError(name, f"shape {a.shape}", f"finite floats, shape ({self.dof},)")
         return a.copy()
 
-    def _gravity(self, mask: FloatArray) -> None:
-        """``self._grav`` = gravity torque at the current ``q`` on the joints in ``mask``."""
-        g = self._grav_data
-        np.copyto(g.qpos, self._d.qpos)
-        mujoco.mj_kinematics(self._m, g)
-        mujoco.mj_comPos(self._m, g)
-        mujoco.mj_rne(self._m, g, 0, self._rne)
+    def _gravity(self, mask: FloatArray) -> FloatArray:
+        """Gravity torque at the current ``q`` on the joints in ``mask`` [Nm], shape (dof,).
+
+        ``mj_rne`` without acceleration reads only ``cinert``, ``cdof`` (position-dependent,
+        computed by the last ``mj_step1`` at the current ``q``: copied in, which gives the
+        same numbers as running ``mj_kinematics`` and ``mj_comPos`` on the scratch data) and
+        ``qvel``, ``cvel``, ``cdof_dot``, which stay zero in the scratch data.
+
+        Returns:
+            An internal buffer (a view of the ``mj_rne`` result when no gather is needed).
+        """
+        (cinert, cinert_live), (cdof, cdof_live) = self._grav_copies
+        cinert[...] = cinert_live
+        cdof[...] = cdof_live
+        mujoco.mj_rne(self._m, self._grav_data, 0, self._rne)
+        if mask is self._ones and self._rne_view is not None:
+            return self._rne_view
         _gather(self._rne_view, self._rne, self._vadr, self._grav)
         if mask is not self._ones:
             np.multiply(self._grav, mask, out=self._grav)
+        return self._grav
 
     def _advance(self, gravity_mask: FloatArray | None) -> None:
         """Apply ``self._tau_cmd`` (+ gravity on ``gravity_mask``) for one step."""
         m, d = self._m, self._d
         if gravity_mask is not None:
-            self._gravity(gravity_mask)
-            np.add(self._tau_cmd, self._grav, out=self._tau_meas)
+            np.add(self._tau_cmd, self._gravity(gravity_mask), out=self._tau_meas)
         else:
-            np.copyto(self._tau_meas, self._tau_cmd)
-        np.copyto(self._ctrl, self._tau_meas)
+            self._tau_meas[...] = self._tau_cmd
+        self._ctrl[...] = self._tau_meas
         mujoco.mj_step2(m, d)
         st = self._state
-        st.contact_force_N = self._contacts.update(d)
+        contacts = self._contacts
+        st.contact_force_N = contacts.update(d)
         ext = st.tau_ext_Nm
-        if self._contacts.n_contacts:
-            raw = self._ext_raw
-            self._map_external(self._contacts.qfrc_env, raw)
-            np.negative(raw, out=raw)  # robot-on-environment positive
-            np.subtract(raw, ext, out=self._ext_tmp)
-            self._ext_tmp *= self._alpha
-            ext += self._ext_tmp
-        else:  # same first-order filter with a zero input
+        if contacts.n_contacts:
+            # first-order low-pass of −(mapped force): ext += α ((−raw) − ext), computed as
+            # ext += (raw + ext) (−α) (the same numbers: negation is exact)
+            raw, tmp = self._ext_raw, self._ext_tmp
+            self._map_external(contacts.qfrc_env, raw)
+            np.add(raw, ext, out=tmp)
+            tmp *= self._neg_alpha
+            ext += tmp
+            self._ext_zero = False
+        elif not self._ext_zero:  # same first-order filter with a zero input (0 stays 0)
             ext *= self._decay
         mujoco.mj_step1(m, d)
 
     def _fill_state(self, limited: bool) -> None:
         d, st = self._d, self._state
-        st.time_s = float(d.time)
-        _gather(self._q_view, d.qpos, self._qadr, st.q_rad)
-        _gather(self._dq_view, d.qvel, self._vadr, st.dq_rad_per_s)
-        np.copyto(st.tau_cmd_Nm, self._tau_cmd)
-        np.copyto(st.tau_measured_Nm, self._tau_meas)
-        np.matmul(self._R0.T, self._Rs, out=self._pose[:3, :3])
-        np.subtract(self._ps, self._p0, out=self._p_tmp)
-        np.matmul(self._R0.T, self._p_tmp, out=self._pose[:3, 3])
+        st.time_s = d.time
+        if self._q_view is not None and self._dq_view is not None:
+            st.q_rad[...] = self._q_view
+            st.dq_rad_per_s[...] = self._dq_view
+        else:
+            _gather(self._q_view, d.qpos, self._qadr, st.q_rad)
+            _gather(self._dq_view, d.qvel, self._vadr, st.dq_rad_per_s)
+        # st.tau_cmd_Nm and st.tau_measured_Nm are self._tau_cmd and self._tau_meas
+        if self._base_is_world:
+            self._pose_R[...] = self._Rs
+            self._pose_p[...] = self._ps
+        else:
+            self._pose_rhs_R[...] = self._Rs
+            np.subtract(self._ps, self._p0, out=self._pose_rhs_p)
+            np.matmul(self._R0T, self._pose_rhs, out=self._pose_top)
         st.torque_limited = limited
         st.mode = "move"
         st.reflex = False

@@ -23,13 +23,21 @@ class TorqueLimiter:
         applied_Nm: the last applied torque [Nm], shape (dof,).
     """
 
-    def __init__(self, tau_max_Nm: FloatArray, tau_rate_max_Nm_per_s: FloatArray, period_s: float) -> None:
+    def __init__(
+        self,
+        tau_max_Nm: FloatArray,
+        tau_rate_max_Nm_per_s: FloatArray,
+        period_s: float,
+        applied_Nm: FloatArray | None = None,
+    ) -> None:
         """Set up the limiter.
 
         Args:
             tau_max_Nm: magnitude limits [Nm], shape (dof,), > 0.
             tau_rate_max_Nm_per_s: rate limits [Nm/s], shape (dof,), > 0 or ``inf``.
             period_s: control period [s], > 0.
+            applied_Nm: array to keep :attr:`applied_Nm` in, shape (dof,) (e.g. the robot
+                state's; :meth:`apply` into it saves a copy); default: a new one.
         """
         tau_max = np.asarray(tau_max_Nm, dtype=np.float64).copy()
         rate = np.asarray(tau_rate_max_Nm_per_s, dtype=np.float64).copy()
@@ -44,11 +52,18 @@ class TorqueLimiter:
         self._neg_tau_max = -tau_max
         self._step_max = rate * period_s
         self._rate_limited = bool(np.any(np.isfinite(rate)))
-        self.applied_Nm = np.zeros_like(tau_max)
+        if applied_Nm is None:
+            applied_Nm = np.zeros_like(tau_max)
+        elif applied_Nm.shape != tau_max.shape or applied_Nm.dtype != np.float64:
+            raise ParameterError("applied_Nm", f"shape {applied_Nm.shape}", f"float64, shape {tau_max.shape}")
+        self.applied_Nm = applied_Nm
+        self.applied_Nm.fill(0.0)
         self._lo = -tau_max
         self._hi = tau_max.copy()
         self._shape = tau_max.shape
         self._flags = np.zeros(tau_max.shape, dtype=bool)
+        self._limited = np.zeros_like(tau_max)  # scratch of check_and_apply
+        self._float64 = np.dtype(np.float64)
 
     @property
     def dof(self) -> int:
@@ -69,33 +84,66 @@ class TorqueLimiter:
             shape = getattr(tau_Nm, "shape", None)
             raise ParameterError("tau_Nm", f"shape {shape}", f"a float array of shape ({self.dof},)")
         try:
-            finite = np.isfinite(tau_Nm, out=self._flags).all()
+            np.isfinite(tau_Nm, out=self._flags)
         except TypeError:
             raise ParameterError("tau_Nm", f"dtype {tau_Nm.dtype}", "a float array") from None
-        if not finite:
+        if not all(self._flags.tolist()):  # on a few joints far cheaper than .all()
             raise ParameterError("tau_Nm", "non-finite entries", "finite torques [Nm]")
+
+    def check_and_apply(self, tau_Nm: FloatArray, out: FloatArray) -> bool:
+        """:meth:`check` then :meth:`apply`, with the finiteness test only where it can fail.
+
+        The limited torque is formed first; a NaN stays NaN and ±inf is clipped, so every
+        non-finite entry also differs from its limited value. Only when some entry differs
+        is ``tau_Nm`` tested; until then nothing but scratch has been written, so a rejected
+        command changes nothing.
+
+        Raises:
+            ParameterError: (a ``ValueError``) as :meth:`check`.
+        """
+        if type(tau_Nm) is not np.ndarray or tau_Nm.shape != self._shape or tau_Nm.dtype != self._float64:
+            self.check(tau_Nm)
+            return self.apply(tau_Nm, out)
+        limited = self._limited
+        self._bounds()
+        np.maximum(tau_Nm, self._lo, out=limited)
+        np.minimum(limited, self._hi, out=limited)
+        np.not_equal(limited, tau_Nm, out=self._flags)
+        any_limited = any(self._flags.tolist())
+        if any_limited:
+            self.check(tau_Nm)
+        out[...] = limited
+        if out is not self.applied_Nm:
+            self.applied_Nm[...] = out
+        return any_limited
 
     def apply(self, tau_Nm: FloatArray, out: FloatArray) -> bool:
         """Limit ``tau_Nm`` into ``out`` and remember it as the applied torque.
 
         Args:
             tau_Nm: checked user torque [Nm], shape (dof,).
-            out: receives the applied torque [Nm], shape (dof,); not ``tau_Nm`` itself.
+            out: receives the applied torque [Nm], shape (dof,); not ``tau_Nm`` itself (it
+                may be :attr:`applied_Nm`).
 
         Returns:
             Whether any entry had to be clipped.
         """
-        lo, hi = self._lo, self._hi
+        self._bounds()
+        np.maximum(tau_Nm, self._lo, out=out)
+        np.minimum(out, self._hi, out=out)
+        np.not_equal(out, tau_Nm, out=self._flags)
+        if out is not self.applied_Nm:
+            self.applied_Nm[...] = out
+        return any(self._flags.tolist())
+
+    def _bounds(self) -> None:
+        """lo, hi = max(applied − rate·Δt, −τmax), min(applied + rate·Δt, τmax)."""
         if self._rate_limited:
+            lo, hi = self._lo, self._hi
             np.subtract(self.applied_Nm, self._step_max, out=lo)
             np.maximum(lo, self._neg_tau_max, out=lo)
             np.add(self.applied_Nm, self._step_max, out=hi)
             np.minimum(hi, self.tau_max_Nm, out=hi)
-        np.maximum(tau_Nm, lo, out=out)
-        np.minimum(out, hi, out=out)
-        limited = bool(np.not_equal(out, tau_Nm, out=self._flags).any())
-        np.copyto(self.applied_Nm, out)
-        return limited
 
     def set_applied(self, tau_Nm: FloatArray) -> None:
         """Record a torque the robot applied on its own (e.g. braking) [Nm], shape (dof,)."""

@@ -88,3 +88,52 @@ def test_math_imports_nothing_but_numpy() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_scalar_trajectory_path_equals_the_vectorised_one() -> None:
+    # the paper's FR3 sweep moves one smooth-start joint: evaluated with scalar math alone
+    ev = paper_fr3_trajectory().evaluator()
+    assert ev._scalar_only
+    ref = paper_fr3_trajectory().evaluator()
+    for k in range(0, 20000, 7):
+        t = k * 1e-3
+        ev.evaluate(t)
+        ref._evaluate_vectorised(t)
+        np.testing.assert_allclose(ev.out, ref.out, rtol=1e-15, atol=1e-15)
+    # a trajectory with a moving joint without smooth start keeps the vectorised path
+    assert not paper_wmm_trajectory().evaluator()._scalar_only
+
+
+def test_evaluator_and_reference_write_into_given_buffers() -> None:
+    buf = np.full((6, 7), np.nan)
+    ev = paper_fr3_trajectory().evaluator(out=buf[:3])
+    ev.evaluate(1.0)
+    assert np.shares_memory(ev.q, buf) and np.all(np.isfinite(buf[:3]))
+    model = ReferenceModel(
+        ImpedanceParams(dof=7, Mr=(1.0,) * 7, Br=(20.0,) * 7, Kr=(1.0,) * 7, tau_d=(0.0,) * 7), ref=buf[3:]
+    )
+    model.update(ev.out, np.zeros(7))
+    np.testing.assert_array_equal(buf[3:], buf[:3])  # δ = 0: θr = θd
+
+
+def test_reference_with_non_unit_inertia_and_desired_torque() -> None:
+    # steady state of Mr δ̈ + Br δ̇ + Kr δ = τd − τext:  δ = (τd − τext) / Kr
+    model = ReferenceModel(ImpedanceParams(dof=1, Mr=(2.0,), Br=(6.0,), Kr=(10.0,), tau_d=(1.0,)))
+    model.reset()
+    for _ in range(40000):
+        model.update(np.zeros((3, 1)), np.array([3.0]))
+        model.advance(DT)
+    assert abs(model.delta[0] - (1.0 - 3.0) / 10.0) < 1e-4
+
+
+def test_limiter_limit_leaves_its_input_and_writes_last() -> None:
+    last = np.zeros(2)
+    lim = TorqueLimiter(
+        LimitParams(dof=2, tau_max_Nm=(5.0, 2.0), tau_rate_max_Nm_per_s=1000.0), DT, last_Nm=last
+    )
+    tau = np.array([3.0, -0.5])
+    out = lim.limit(tau)
+    assert out is last and lim.last_Nm is last
+    np.testing.assert_array_equal(tau, [3.0, -0.5])
+    np.testing.assert_array_equal(last, [1.0, -0.5])
+    assert lim.limited.tolist() == [True, False] and lim.any_limited

@@ -77,3 +77,34 @@ def test_generalized_force_matches_contact_wrench() -> None:
         r = d.contact.pos[i] - d.xpos[1]
         tau += r[0] * f_robot[1] - r[1] * f_robot[0]
     np.testing.assert_allclose(cf.qfrc_env[0], tau, rtol=1e-6, atol=1e-9)
+
+
+def test_pyramidal_cone_reads_forces_through_mj_contact_force() -> None:
+    # elliptic cones take the efc_force rows directly; pyramidal ones must be decoded
+    m = mujoco.MjModel.from_xml_string(XML.replace('cone="elliptic"', 'cone="pyramidal"'))
+    d = mujoco.MjData(m)
+    robot = np.array([m.geom(i).name == "link" for i in range(m.ngeom)])
+    floor = np.array([m.geom(i).name == "floor" for i in range(m.ngeom)])
+    cf = ContactForces(m, robot, floor)
+    d.ctrl[0] = 3.0
+    for _ in range(300):
+        mujoco.mj_step(m, d)
+    mujoco.mj_forward(m, d)
+    assert cf.update(d) > 0
+    expected = np.zeros(3)
+    f6 = np.zeros(6)
+    for i in range(d.ncon):
+        if {m.geom(d.contact.geom1[i]).name, m.geom(d.contact.geom2[i]).name} != {"link", "block"}:
+            continue
+        mujoco.mj_contactForce(m, d, i, f6)
+        f_on_g2 = f6[:3] @ d.contact.frame[i].reshape(3, 3)
+        expected += f_on_g2 if m.geom(d.contact.geom1[i]).name == "link" else -f_on_g2
+    np.testing.assert_allclose(cf.force_on_env_N, expected, rtol=1e-12, atol=1e-12)
+    # a later update without robot contact clears the sums
+    d.ctrl[0] = 0.0
+    d.qpos[0] = -1.0
+    mujoco.mj_forward(m, d)
+    assert cf.update(d) == 0.0
+    assert cf.n_contacts == 0
+    np.testing.assert_array_equal(cf.qfrc_env, 0.0)
+    np.testing.assert_array_equal(cf.force_on_env_N, 0.0)

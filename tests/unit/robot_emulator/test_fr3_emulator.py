@@ -238,3 +238,41 @@ def test_friction_compensation_scales_frictionloss() -> None:
     np.testing.assert_allclose(half.model.dof_frictionloss, 0.5 * np.asarray(full.model.dof_frictionloss))
     with pytest.raises(ParameterError):
         FR3Emulator(no_obstacle=True, friction_compensation=1.5)
+
+
+def test_gravity_from_the_step_kinematics_equals_a_fresh_computation(fr3: FR3Emulator) -> None:
+    # _gravity reuses cinert/cdof of the last mj_step1 instead of recomputing them
+    fr3.reset(PAPER_POSE, np.full(7, 0.3))
+    for _ in range(50):
+        fr3.step(np.ones(7))
+    m = fr3.model
+    g = mujoco.MjData(m)
+    g.qpos[:] = fr3.data.qpos
+    mujoco.mj_kinematics(m, g)
+    mujoco.mj_comPos(m, g)
+    expected = np.zeros(m.nv)
+    mujoco.mj_rne(m, g, 0, expected)
+    np.testing.assert_array_equal(fr3._gravity(fr3._grav_mask), expected[:7])
+
+
+def test_state_rows_and_world_base_pose(free_fr3: FR3Emulator) -> None:
+    st = free_fr3.reset(PAPER_POSE)
+    base = st.q_rad.base
+    assert base is not None and base.shape == (5, 7)
+    for row, arr in enumerate((st.q_rad, st.dq_rad_per_s, st.tau_cmd_Nm, st.tau_measured_Nm, st.tau_ext_Nm)):
+        assert np.shares_memory(arr, base[row])
+    # the FR3's link0 is the world frame: the pose is the flange site's own, exactly
+    for _ in range(20):
+        st = free_fr3.step(np.full(7, 0.5))
+    t = st.pose_ee.reshape(4, 4, order="F")
+    site = free_fr3.data.site(fr3_model.EE_SITE)
+    np.testing.assert_array_equal(t[:3, :3], site.xmat.reshape(3, 3))
+    np.testing.assert_array_equal(t[:3, 3], site.xpos)
+
+
+def test_holding_the_applied_torque_passes_the_state_array_back(free_fr3: FR3Emulator) -> None:
+    free_fr3.reset(PAPER_POSE)
+    free_fr3.step(np.full(7, 5.0))  # rate-limited to 1 Nm
+    st = free_fr3.step(free_fr3.state().tau_cmd_Nm)
+    np.testing.assert_array_equal(st.tau_cmd_Nm, np.ones(7))
+    assert not st.torque_limited

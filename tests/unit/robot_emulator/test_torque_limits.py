@@ -48,3 +48,41 @@ def test_constructor_validates() -> None:
         TorqueLimiter(np.array([1.0]), np.array([np.nan]), 0.001)
     with pytest.raises(ParameterError):
         TorqueLimiter(np.array([1.0]), np.array([1.0]), 0.0)
+
+
+@pytest.mark.parametrize("rate", [1000.0, math.inf])
+def test_check_and_apply_matches_check_then_apply(rate: float) -> None:
+    fused, plain = _limiter(rate), _limiter(rate)
+    out_fused, out_plain = np.zeros(2), np.zeros(2)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        tau = rng.normal(0.0, 40.0, 2)
+        plain.check(tau)
+        assert fused.check_and_apply(tau, out_fused) == plain.apply(tau, out_plain)
+        np.testing.assert_array_equal(out_fused, out_plain)
+        np.testing.assert_array_equal(fused.applied_Nm, plain.applied_Nm)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [np.array([np.nan, 0.0]), np.array([0.0, np.inf]), np.array([-np.inf, 0.0]), np.zeros(3), [0.0, 0.0]],
+)
+def test_check_and_apply_rejects_and_changes_nothing(bad: object) -> None:
+    # ±inf is clipped to a finite torque, so the limited value alone would not show it
+    applied = np.zeros(2)
+    lim = TorqueLimiter(np.array([87.0, 12.0]), np.array([1000.0, 1000.0]), 0.001, applied_Nm=applied)
+    lim.check_and_apply(np.array([0.5, -0.5]), applied)
+    before = applied.copy()
+    with pytest.raises(ValueError, match="tau_Nm"):
+        lim.check_and_apply(bad, applied)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(applied, before)
+    assert lim.applied_Nm is applied
+
+
+def test_check_and_apply_accepts_other_numeric_dtypes() -> None:
+    lim = _limiter(math.inf)
+    out = np.zeros(2)
+    assert lim.check_and_apply(np.array([100, -1]), out)
+    np.testing.assert_array_equal(out, [87.0, -1.0])
+    with pytest.raises(ValueError, match="dtype"):
+        lim.check_and_apply(np.array([0.0, 1.0], dtype=object), out)
