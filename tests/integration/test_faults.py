@@ -253,7 +253,9 @@ def test_controller_frozen_100ms(spawn: Spawn, hub: str, zsession: zenoh.Session
     # the backlog the controller answers after SIGCONT arrives in the safe stop: not counted;
     # meanwhile the controller computes on the stopped arm and its integral winds up
     t_reflex = time.monotonic_ns()
-    time.sleep(0.6)  # the reflex, observed
+    # the reflex, observed for 1.2 s: long enough for μ∫e to wind up well past the restart's
+    # ξ1 wherever on the joint-1 sweep the freeze lands (0.6 s gave 0.15 rad near its turn)
+    time.sleep(1.2)
     late = obs.last_health()
     assert late.stale == h.stale and late.misses == h.misses
     wound = _xi1_max(obs, t_reflex + 300_000_000, time.monotonic_ns())
