@@ -34,9 +34,14 @@ class TorqueLimiter:
         self.limited = np.zeros(n, dtype=bool)
         self.any_limited = False
         self._neg_tau_max = -self._tau_max
-        # bounds of the next output (fixed at ∓τmax without a rate limit)
-        self._lo = self._neg_tau_max.copy()
-        self._hi = self._tau_max.copy()
+        # rows lo, hi: bounds of the next output (fixed at ∓τmax without a rate limit), and
+        # what they are computed with in two-row numpy calls (see limit)
+        self._bounds = np.vstack([self._neg_tau_max, self._tau_max])
+        self._lo, self._hi = self._bounds
+        self._pm_step = np.vstack([-self._step_max, self._step_max])
+        inf = np.full(n, np.inf)
+        self._floor = np.vstack([self._neg_tau_max, -inf])
+        self._ceiling = np.vstack([inf, self._tau_max])
 
     def reset(self, tau_prev_Nm: FloatArray | None = None) -> None:
         """Start from the torque the robot currently applies (default zero)."""
@@ -55,15 +60,17 @@ class TorqueLimiter:
     def limit(self, tau_Nm: FloatArray) -> FloatArray:
         """Limit ``tau_Nm`` into :attr:`last_Nm` (``tau_Nm`` is left as is) and return that."""
         last = self.last_Nm
-        lo, hi = self._lo, self._hi
         if self._rate:
-            np.subtract(last, self._step_max, out=lo)
-            np.maximum(lo, self._neg_tau_max, out=lo)
-            np.add(last, self._step_max, out=hi)
-            np.minimum(hi, self._tau_max, out=hi)
+            # [lo; hi] = [max(last − τ̇maxΔt, −τmax); min(last + τ̇maxΔt, τmax)], both rows per
+            # call: the other row's floor is −inf, its ceiling +inf
+            bounds = self._bounds
+            bounds[...] = last
+            bounds += self._pm_step
+            np.maximum(bounds, self._floor, out=bounds)
+            np.minimum(bounds, self._ceiling, out=bounds)
         # clip(τ, lo, hi); np.clip itself costs three times as much on a few joints
-        np.maximum(tau_Nm, lo, out=last)
-        np.minimum(last, hi, out=last)
+        np.maximum(tau_Nm, self._lo, out=last)
+        np.minimum(last, self._hi, out=last)
         np.not_equal(tau_Nm, last, out=self.limited)
         self.any_limited = any(self.limited.tolist())  # on a few joints far cheaper than .any()
         return last

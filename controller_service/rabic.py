@@ -92,7 +92,6 @@ class RabicController:
         self._higher_powers = params.l1 > 1 or params.l2 > 1  # γ rows beyond ξ1, ξ2
         self.tau = rows[6]  # = self.limiter.last_Nm
         self.z = rows[7]
-        self._z_row = rows[7:8]  # shape (1, dof): broadcasts over γ's rows at less cost than z
         self.gamma = rows[8 : 8 + m]
         self.gamma[0] = 1.0
         self._xi1_buf = self.gamma[1] if params.l1 >= 1 else np.zeros(n)
@@ -131,6 +130,7 @@ class RabicController:
         self._b = np.zeros(n)
         self._v = np.zeros(n)
         self._tmp = np.zeros((m, n))
+        self._z_rep = np.zeros((m, n))  # z in every row: γ z without a broadcasting multiply
 
     @property
     def params_name(self) -> str:
@@ -226,7 +226,9 @@ class RabicController:
         # joints (anti-windup), in one update of the rows [φ̂; ψ̂; μ∫e − e0]:
         #   states ← [1 − Δt σφ; 1 − Δt σψ; 1] states + [Δt ρφ; Δt ρψ; 1] [z γ; |z|; Δt μ e]
         # ψ̂ stays >= 0 by construction (0 < decay < 1 and |z| >= 0): no clamp needed.
-        np.multiply(g, self._z_row, out=self._est_in_phi)
+        z_rep = self._z_rep
+        z_rep[...] = z
+        np.multiply(g, z_rep, out=self._est_in_phi)
         mu_dt_e = self._mu_dt_e
         np.multiply(self._mu_dt, e, out=mu_dt_e)
         if self._anti_windup and self.limiter.any_limited:

@@ -232,6 +232,7 @@ class MujocoRobot:
         self._grav = np.zeros(n)
         self._ext_raw = np.zeros(n)
         self._ext_tmp = np.zeros(n)
+        self._ext_zero = True  # tau_ext is all zero: its decay can be skipped
         self._rne = np.zeros(m.nv)
         self._rne_view = _joint_view(self._rne, self._vadr)
         self._qfrc_view = _joint_view(self._contacts.qfrc_env, self._vadr)
@@ -245,7 +246,6 @@ class MujocoRobot:
         self._pose_rhs_R = self._pose_rhs[:, :3]
         self._pose_rhs_p = self._pose_rhs[:, 3]
         self._pose_top = self._state.pose_ee.reshape(4, 4).T[:3]
-        self._ext_zero = True  # tau_ext is all zero: its decay can be skipped
         self._pose_R = self._pose_top[:, :3]
         self._pose_p = self._pose_top[:, 3]
         # an arm base welded to the world at the origin, unrotated: pose = [Rs | ps] itself

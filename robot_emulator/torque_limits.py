@@ -49,7 +49,6 @@ class TorqueLimiter:
             raise ParameterError("period_s", f"got {period_s!r}", "> 0 [s]")
         self.tau_max_Nm = tau_max
         self.tau_rate_max_Nm_per_s = rate
-        self._neg_tau_max = -tau_max
         self._step_max = rate * period_s
         self._rate_limited = bool(np.any(np.isfinite(rate)))
         if applied_Nm is None:
@@ -58,8 +57,14 @@ class TorqueLimiter:
             raise ParameterError("applied_Nm", f"shape {applied_Nm.shape}", f"float64, shape {tau_max.shape}")
         self.applied_Nm = applied_Nm
         self.applied_Nm.fill(0.0)
-        self._lo = -tau_max
-        self._hi = tau_max.copy()
+        # rows lo, hi: bounds of the next applied torque (fixed at ∓τmax without a rate
+        # limit), and what they are computed with in two-row numpy calls (see _bounds)
+        self._bounds2 = np.vstack([-tau_max, tau_max])
+        self._lo, self._hi = self._bounds2
+        self._pm_step = np.vstack([-self._step_max, self._step_max])
+        inf = np.full_like(tau_max, np.inf)
+        self._floor = np.vstack([-tau_max, -inf])
+        self._ceiling = np.vstack([inf, tau_max])
         self._shape = tau_max.shape
         self._flags = np.zeros(tau_max.shape, dtype=bool)
         self._limited = np.zeros_like(tau_max)  # scratch of check_and_apply
@@ -137,13 +142,16 @@ class TorqueLimiter:
         return any(self._flags.tolist())
 
     def _bounds(self) -> None:
-        """lo, hi = max(applied − rate·Δt, −τmax), min(applied + rate·Δt, τmax)."""
+        """lo, hi = max(applied − rate·Δt, −τmax), min(applied + rate·Δt, τmax).
+
+        Both rows per numpy call: the other row's floor is −inf, its ceiling +inf.
+        """
         if self._rate_limited:
-            lo, hi = self._lo, self._hi
-            np.subtract(self.applied_Nm, self._step_max, out=lo)
-            np.maximum(lo, self._neg_tau_max, out=lo)
-            np.add(self.applied_Nm, self._step_max, out=hi)
-            np.minimum(hi, self.tau_max_Nm, out=hi)
+            bounds = self._bounds2
+            bounds[...] = self.applied_Nm
+            bounds += self._pm_step
+            np.maximum(bounds, self._floor, out=bounds)
+            np.minimum(bounds, self._ceiling, out=bounds)
 
     def set_applied(self, tau_Nm: FloatArray) -> None:
         """Record a torque the robot applied on its own (e.g. braking) [Nm], shape (dof,)."""

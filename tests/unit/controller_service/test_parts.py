@@ -137,3 +137,16 @@ def test_limiter_limit_leaves_its_input_and_writes_last() -> None:
     np.testing.assert_array_equal(tau, [3.0, -0.5])
     np.testing.assert_array_equal(last, [1.0, -0.5])
     assert lim.limited.tolist() == [True, False] and lim.any_limited
+
+
+def test_limiter_equals_the_textbook_clamp() -> None:
+    params = LimitParams(dof=2, tau_max_Nm=(5.0, 2.0), tau_rate_max_Nm_per_s=1000.0)
+    lim = TorqueLimiter(params, DT)
+    rng = np.random.default_rng(5)
+    tau_max, step = np.array([5.0, 2.0]), 1000.0 * DT
+    for _ in range(500):
+        last = lim.last_Nm.copy()
+        tau = last + rng.normal(0.0, 2.0, 2)
+        expected = np.clip(tau, np.maximum(last - step, -tau_max), np.minimum(last + step, tau_max))
+        np.testing.assert_array_equal(lim.limit(tau), expected)
+        assert lim.limited.tolist() == (expected != tau).tolist()

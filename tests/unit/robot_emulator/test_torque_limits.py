@@ -86,3 +86,19 @@ def test_check_and_apply_accepts_other_numeric_dtypes() -> None:
     np.testing.assert_array_equal(out, [87.0, -1.0])
     with pytest.raises(ValueError, match="dtype"):
         lim.check_and_apply(np.array([0.0, 1.0], dtype=object), out)
+
+
+def test_limits_equal_the_textbook_clamp_even_from_out_of_range_torques() -> None:
+    tau_max, rate, dt = np.array([87.0, 12.0]), np.array([1000.0, 1000.0]), 0.001
+    lim = TorqueLimiter(tau_max, rate, dt)
+    out = np.zeros(2)
+    rng = np.random.default_rng(7)
+    for _ in range(500):
+        applied = rng.normal(0.0, 60.0, 2)  # also beyond ±tau_max (set_applied takes anything)
+        tau = applied + rng.normal(0.0, 2.0, 2)
+        lim.set_applied(applied)
+        lo = np.maximum(applied - rate * dt, -tau_max)
+        hi = np.minimum(applied + rate * dt, tau_max)
+        expected = np.minimum(np.maximum(tau, lo), hi)
+        assert lim.apply(tau, out) == bool(np.any(expected != tau))
+        np.testing.assert_array_equal(out, expected)
