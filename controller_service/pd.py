@@ -13,7 +13,10 @@ FloatArray = NDArray[np.float64]
 
 
 class PDController:
-    """Joint PD. Attributes after :meth:`compute`: ``theta_d``, ``e`` (θd − θ), ``tau``."""
+    """Joint PD. Attributes after :meth:`compute`: ``theta_d``, ``e`` (θd − θ), ``tau``.
+
+    ``tau`` is the limiter's memory of its last output too: read, do not modify.
+    """
 
     kind = "pd"
 

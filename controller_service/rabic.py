@@ -39,7 +39,8 @@ class RabicController:
         phi_hat: Taylor coefficients φ̂, shape (dof, n_terms) (a transposed view).
         psi_hat: ψ̂.  gamma: regressor γ, shape (n_terms, dof).  tau_hat: γ·φ̂.
         xi1_offset: μ∫e − e0, so that ξ1 = e + xi1_offset.
-        tau: the limited torque command [N m].
+        tau: the limited torque command [N m] (the limiter's memory of its last output too:
+            read, do not modify).
 
     θd, θr, τ, z, γ and the integrator states and increments are rows of one array (see
     ``__init__``): neighbouring rows are updated by single numpy calls, and a logger copies
