@@ -21,20 +21,11 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import Browser, Page, ViewportSize, sync_playwright
 
+from rabic_cli.bench_dashboard import CHROMIUM, CHROMIUM_ARGS
 from tests.integration.conftest import Proc, free_port, hub, spawn, wait_for, zsession
 
 __all__ = ["Proc", "free_port", "hub", "spawn", "wait_for", "zsession"]
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = (
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-)
 VIEWPORT: ViewportSize = {"width": 1280, "height": 800}
 LONG_TASKS_JS = """
 window.__rabicLongTasks = [];
