@@ -395,10 +395,8 @@ def scene_for_meta(meta: RobotMeta) -> SceneModel:
     Raises:
         SceneUnavailable: the model is not one the emulators know.
     """
-    from rabic_cli.backends import MODELS, make_backend
-    from rabic_cli.common import DEFAULT_SCENARIO
-    from rabic_cli.runner import initial_state
-    from rabic_cli.scenarios import SCENARIOS
+    from rabic_scenarios.catalog import DEFAULT_SCENARIO, SCENARIOS, initial_state
+    from rabic_scenarios.factories import MODELS, make_backend
 
     model_name = "fr3" if meta.model.startswith("fr3") else meta.model
     if model_name not in MODELS:

@@ -230,9 +230,10 @@ def run_inproc(ip: str, seconds: float, deadline_us: float, miss_limit: int) -> 
     """The bridge loop in this process with the RABIC controller computed inside it."""
     from franka_bridge.bridge import FrankaBridge
     from franka_bridge.franka_backend import FrankaRobot
-    from rabic_cli.common import build_controllers, scenario_for
     from rabic_contract.proc import run_until_signal
     from rabic_contract.zenoh_config import open_session
+    from rabic_scenarios.catalog import scenario_for
+    from rabic_scenarios.factories import build_controllers
     from robot_emulator.endpoint import RobotEndpoint
     from robot_emulator.lease import CommandLease
 

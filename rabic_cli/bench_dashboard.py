@@ -41,12 +41,12 @@ import zenoh
 
 from rabic_cli.bench_loop import LoopBenchConfig, _cpu, _pct
 from rabic_cli.procs import Child, rabic_argv, stop_all
-from rabic_cli.zenoh_run import free_port
 from rabic_contract.codec import decode_health
 from rabic_contract.errors import DecodeError, RabicError
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import HealthMsg
 from rabic_contract.zenoh_config import ZenohOptions, open_session
+from rabic_scenarios.lockstep import free_port
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = (

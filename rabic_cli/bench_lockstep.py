@@ -6,9 +6,9 @@ import json
 import tempfile
 from pathlib import Path
 
-from rabic_cli.runner import RunOptions, run_inprocess
-from rabic_cli.scenarios import get_scenario
-from rabic_cli.zenoh_run import run_lockstep_pair
+from rabic_scenarios.catalog import get_scenario
+from rabic_scenarios.lockstep import run_lockstep_pair
+from rabic_scenarios.runner import RunOptions, run_inprocess
 
 
 def run(json_path: str | None, seconds: float, model: str) -> int:

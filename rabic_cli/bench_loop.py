@@ -18,7 +18,7 @@ import psutil
 
 from rabic_cli.procs import Child, rabic_argv, stop_all
 from rabic_cli.udp_baseline import ping
-from rabic_cli.zenoh_run import free_port
+from rabic_scenarios.lockstep import free_port
 
 log = logging.getLogger("rabic.bench")
 

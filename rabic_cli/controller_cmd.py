@@ -10,12 +10,13 @@ import numpy as np
 from controller_service.base import Controller
 from controller_service.node import ControllerNode, ControllerNodeConfig, StateHook
 from controller_service.params import RabicParams
-from rabic_cli.common import build_controllers, scenario_for
-from rabic_cli.runlog import RunLog
-from rabic_cli.zenoh_run import CONTROLLER_FIELDS
 from rabic_contract.messages import StateMsg
 from rabic_contract.proc import run_until_signal
 from rabic_contract.zenoh_config import ZenohOptions, open_session
+from rabic_scenarios.catalog import scenario_for
+from rabic_scenarios.factories import build_controllers
+from rabic_scenarios.lockstep import CONTROLLER_FIELDS
+from rabic_scenarios.runlog import RunLog
 
 log = logging.getLogger("rabic.controller")
 

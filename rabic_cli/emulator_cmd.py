@@ -9,13 +9,12 @@ from typing import Any
 
 import numpy as np
 
-from rabic_cli.backends import make_backend
-from rabic_cli.common import scenario_for
-from rabic_cli.runlog import SCENE_DECIMATION
-from rabic_cli.runner import initial_state
 from rabic_contract.proc import run_until_signal
 from rabic_contract.robot import RobotState
 from rabic_contract.zenoh_config import ZenohOptions, open_session
+from rabic_scenarios.catalog import initial_state, scenario_for
+from rabic_scenarios.factories import make_backend
+from rabic_scenarios.runlog import SCENE_DECIMATION
 from robot_emulator.endpoint import RobotEndpoint
 from robot_emulator.lease import CommandLease
 from robot_emulator.loop import LoopConfig, RobotLoop

@@ -21,7 +21,7 @@ Handler = Callable[[argparse.Namespace], int]
 
 
 def _scenario_list(ns: argparse.Namespace) -> int:
-    from rabic_cli.scenarios import SCENARIOS
+    from rabic_scenarios.catalog import SCENARIOS
 
     for s in SCENARIOS.values():
         print(
@@ -43,7 +43,7 @@ def _scenario_run(ns: argparse.Namespace) -> int:
             duration_s=ns.duration,
             transport=ns.transport,
             write_outputs=not ns.metrics_only,
-            zenoh_args=ns,
+            zenoh_argv=tuple(_zenoh_argv(ns, shared_only=True)),
         )
     )
 
@@ -128,9 +128,18 @@ def _up(ns: argparse.Namespace) -> int:
     )
 
 
-def _zenoh_argv(ns: argparse.Namespace) -> list[str]:
-    """The zenoh options given, as arguments for child processes."""
+def _zenoh_argv(ns: argparse.Namespace, *, shared_only: bool = False) -> list[str]:
+    """The zenoh options given, as arguments for child processes (``shared_only``: only
+    ``--config``, ``--connect`` and ``--cfg``, for children that meet at a private hub)."""
     argv: list[str] = []
+    if shared_only:
+        if ns.zenoh_config:
+            argv += ["--config", ns.zenoh_config]
+        for e in ns.zenoh_connect:
+            argv += ["--connect", e]
+        for k, v in ns.zenoh_cfg:
+            argv += ["--cfg", f"{k}:{v}"]
+        return argv
     if ns.zenoh_mode:
         argv += ["--mode", ns.zenoh_mode]
     for e in ns.zenoh_connect:

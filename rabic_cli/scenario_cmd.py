@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
-from rabic_cli.runner import RunOptions, run_inprocess
-from rabic_cli.scenarios import SCENARIOS, get_scenario
-from rabic_cli.summary import write_summary
+from rabic_scenarios.catalog import SCENARIOS, get_scenario
+from rabic_scenarios.runner import RunOptions, run_inprocess
+from rabic_scenarios.summary import write_summary
 
 
 @dataclass(frozen=True)
@@ -25,7 +24,7 @@ class ScenarioRunConfig:
     duration_s: float | None = None
     transport: str = "inprocess"
     write_outputs: bool = True
-    zenoh_args: argparse.Namespace | None = None
+    zenoh_argv: tuple[str, ...] = ()
 
 
 def _run_one(name: str, cfg: ScenarioRunConfig, out: Path) -> dict[str, Any]:
@@ -37,9 +36,9 @@ def _run_one(name: str, cfg: ScenarioRunConfig, out: Path) -> dict[str, Any]:
         write_outputs=cfg.write_outputs,
     )
     if cfg.transport == "zenoh":
-        from rabic_cli.zenoh_run import run_over_zenoh
+        from rabic_scenarios.lockstep import run_over_zenoh
 
-        return run_over_zenoh(scenario, out, opts, cfg.zenoh_args)
+        return run_over_zenoh(scenario, out, opts, cfg.zenoh_argv)
     return run_inprocess(scenario, out, opts)
 
 

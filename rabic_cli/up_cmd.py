@@ -12,13 +12,13 @@ from types import FrameType
 
 import zenoh
 
-from rabic_cli.common import scenario_for
 from rabic_cli.procs import Child, rabic_argv, stop_all, wait_any
 from rabic_contract.codec import decode_health
 from rabic_contract.errors import DecodeError
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import HealthMsg
 from rabic_contract.zenoh_config import DEFAULT_HUB_ENDPOINT, ZenohOptions, open_session
+from rabic_scenarios.catalog import scenario_for
 
 log = logging.getLogger("rabic.up")
 

@@ -18,10 +18,10 @@ import pytest
 import zenoh
 from playwright.sync_api import Page
 
-from rabic_cli.backends import make_backend
 from rabic_contract.codec import decode_state, decode_telemetry
 from rabic_contract.keys import RobotKeys
 from rabic_contract.robot import MODE_ESTOP, MODE_IDLE, MODE_MOVE
+from rabic_scenarios.factories import make_backend
 from tests.browser.conftest import Stack, artifacts_dir, free_port, long_tasks, wait_for
 from tests.integration.conftest import Collector
 

@@ -39,11 +39,11 @@ from pathlib import Path
 
 import pytest
 
-from rabic_cli.runner import RunOptions, run_inprocess
-from rabic_cli.scenarios import get_scenario
-from rabic_cli.zenoh_run import SideLaunch, run_over_zenoh
 from rabic_contract.codec import decode_health
 from rabic_contract.messages import HealthMsg
+from rabic_scenarios.catalog import get_scenario
+from rabic_scenarios.lockstep import SideLaunch, run_over_zenoh
+from rabic_scenarios.runner import RunOptions, run_inprocess
 from tests.integration.conftest import Proc, wait_for
 from tests.integration.secure_site import SecureSite, start_rabic
 
@@ -189,7 +189,6 @@ def test_lockstep_across_hosts_equals_inprocess(hosts: Hosts) -> None:
         scenario,
         None,
         opts,
-        None,
         emulator=SideLaunch(
             hosts.prefix(hosts.robot_ns), tuple(site.client_argv("robot", hosts.robot_connect))
         ),

@@ -16,9 +16,6 @@ import numpy as np
 import pytest
 import zenoh
 
-from rabic_cli.runner import RunOptions, run_inprocess
-from rabic_cli.scenarios import get_scenario
-from rabic_cli.zenoh_run import run_over_zenoh
 from rabic_contract.codec import decode_command, decode_health, decode_state, encode_control, encode_meta
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import (
@@ -29,6 +26,9 @@ from rabic_contract.messages import (
 )
 from rabic_contract.robot import MODE_MOVE, MODE_REFLEX, RobotMeta
 from rabic_contract.zenoh_config import ZenohOptions, open_session
+from rabic_scenarios.catalog import get_scenario
+from rabic_scenarios.lockstep import run_over_zenoh
+from rabic_scenarios.runner import RunOptions, run_inprocess
 from tests.integration.conftest import Collector, Proc, wait_for
 
 pytestmark = pytest.mark.integration
@@ -148,7 +148,7 @@ def test_lockstep_over_zenoh_equals_inprocess(tmp_path: Path) -> None:
     scenario = get_scenario("D")
     opts = RunOptions(duration_s=0.5, write_outputs=False)
     a = run_inprocess(scenario, None, opts)
-    b = run_over_zenoh(scenario, tmp_path, opts, None)
+    b = run_over_zenoh(scenario, tmp_path, opts)
     for key in ("wall_s", "realtime_factor", "transport"):
         a.pop(key)
         b.pop(key)

@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from rabic_cli.runner import RunOptions, run_inprocess
-from rabic_cli.scenarios import SCENARIOS, get_scenario
 from rabic_contract.robot import RobotMeta
+from rabic_scenarios.catalog import SCENARIOS, get_scenario
+from rabic_scenarios.runner import RunOptions, run_inprocess
 
 pytestmark = pytest.mark.scenarios
 
@@ -86,7 +86,7 @@ def test_rabic_tracks_in_free_space(name: str, arm: slice) -> None:
 def test_every_signal_finite_and_torques_within_limits(name: str) -> None:
     m = metrics(name)
     assert m["all_finite"] is True
-    from rabic_cli.backends import make_backend
+    from rabic_scenarios.factories import make_backend
 
     sc = get_scenario(name)
     backend = make_backend(sc.model, sc.name, sc.box_mass_kg)

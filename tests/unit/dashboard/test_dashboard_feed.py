@@ -11,11 +11,11 @@ import pytest
 
 from dashboard.config import DashboardConfig
 from dashboard.feed import RobotFeed, telemetry_rows
-from rabic_cli.backends import make_backend
 from rabic_contract.clock import LatencySummary
 from rabic_contract.codec import encode_health, encode_state, encode_telemetry
 from rabic_contract.messages import HealthMsg, StateMsg, TelemetryMsg
 from rabic_contract.robot import RobotMeta
+from rabic_scenarios.factories import make_backend
 
 DOF = 7
 

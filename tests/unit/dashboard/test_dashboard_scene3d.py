@@ -22,7 +22,7 @@ from dashboard.scene3d import (
     scene_for_meta,
     sphere_mesh,
 )
-from rabic_cli.backends import make_backend
+from rabic_scenarios.factories import make_backend
 
 TINY = """
 <mujoco><worldbody>

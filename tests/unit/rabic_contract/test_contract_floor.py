@@ -14,7 +14,14 @@ from pathlib import Path
 import rabic_contract
 
 PACKAGE_DIR = Path(rabic_contract.__file__).parent
-PROJECT_PACKAGES = {"controller_service", "robot_emulator", "rabic_cli", "dashboard"}
+PROJECT_PACKAGES = {
+    "controller_service",
+    "robot_emulator",
+    "rabic_scenarios",
+    "rabic_cli",
+    "dashboard",
+    "franka_bridge",
+}
 ALLOWED_THIRD_PARTY = {"numpy", "msgpack", "zenoh"}
 
 

@@ -1,8 +1,12 @@
-"""The paper's scenarios A-D (Section 4) as data."""
+"""The paper's scenarios A-D (Section 4) as data: the catalogue, the default scenario of
+each model, and a scenario's initial robot state."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
 
 from controller_service.trajectories import (
     SineTrajectory,
@@ -68,3 +72,34 @@ def get_scenario(name: str) -> Scenario:
         return SCENARIOS[name]
     except KeyError:
         raise ParameterError("scenario", f"{name!r} is unknown", ", ".join(SCENARIOS)) from None
+
+
+DEFAULT_SCENARIO = {"fr3": "D", "wmm": "B.3"}
+"""The scene a model runs when no scenario is named."""
+
+
+def scenario_for(model: str | None, name: str | None) -> Scenario:
+    """The named scenario, or the model's default; checks they agree.
+
+    Raises:
+        ParameterError: an unknown scenario or model, or a scenario of another model.
+    """
+    if name:
+        sc = get_scenario(name)
+        if model and sc.model != model:
+            raise ParameterError(
+                "scenario",
+                f"{name} runs on the {sc.model}, not the {model}",
+                "a scenario of this model",
+            )
+        return sc
+    if model not in DEFAULT_SCENARIO:
+        raise ParameterError("model", f"{model!r} is unknown", ", ".join(DEFAULT_SCENARIO))
+    return SCENARIOS[DEFAULT_SCENARIO[model]]
+
+
+def initial_state(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """q(0) = θd(0), q̇(0) = θ̇d(0) [rad, rad/s] (RABIC_NOTES.md: starting from rest kicks ~25 Nm)."""
+    ev = scenario.trajectory().evaluator()
+    ev.evaluate(0.0)
+    return ev.q.copy(), ev.dq.copy()

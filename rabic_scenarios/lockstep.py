@@ -1,10 +1,9 @@
-"""`rabic scenario run NAME --transport zenoh`: emulator and controller as separate
-processes in lock-step; the logs of both sides are merged into the same outputs as the
-in-process run."""
+"""A scenario over Zenoh: emulator and controller as separate processes in lock-step
+(`rabic scenario run NAME --transport zenoh`); the logs of both sides are merged into the
+same outputs as the in-process run, to the last bit."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import socket
 import subprocess
@@ -18,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from controller_service.params import RabicParams
-from rabic_cli.runlog import RunLog
-from rabic_cli.runner import RunOptions, finish_run, scenario_params
-from rabic_cli.scenarios import Scenario
+from rabic_scenarios.catalog import Scenario
+from rabic_scenarios.runlog import RunLog
+from rabic_scenarios.runner import FinishedRun, RunOptions, finish_run, scenario_params
 
 CONTROLLER_FIELDS = ("tau_cmd", "theta_d", "theta_r", "xi1", "xi2", "z", "psi_hat", "phi_hat")
 ROBOT_FIELDS = (
@@ -63,25 +62,12 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _zenoh_argv(ns: argparse.Namespace | None, hub: str) -> list[str]:
-    argv = ["--hub", hub]
-    if ns is None:
-        return argv
-    if getattr(ns, "zenoh_config", None):
-        argv += ["--config", ns.zenoh_config]
-    for e in getattr(ns, "zenoh_connect", []) or []:
-        argv += ["--connect", e]
-    for k, v in getattr(ns, "zenoh_cfg", []) or []:
-        argv += ["--cfg", f"{k}:{v}"]
-    return argv
-
-
 def run_lockstep_pair(
     scenario: Scenario,
     steps: int,
     workdir: Path,
     opts: RunOptions,
-    zenoh_ns: argparse.Namespace | None = None,
+    zenoh_argv: tuple[str, ...] = (),
     timeout_s: float = 600.0,
     *,
     emulator: SideLaunch = SideLaunch(),
@@ -90,12 +76,13 @@ def run_lockstep_pair(
     """Run emulator and controller processes in lock-step for ``steps`` commands.
 
     ``emulator`` and ``controller`` say how to start each side (default: locally, meeting at
-    a private loopback hub).
+    a private loopback hub); ``zenoh_argv``: zenoh options for both (``--config``,
+    ``--connect``, ``--cfg``), after the private hub.
 
     Returns the two log files and the wall time of the exchange [s].
     """
     hub = f"tcp/127.0.0.1:{free_port()}"
-    zargs = _zenoh_argv(zenoh_ns, hub)
+    zargs = ["--hub", hub, *zenoh_argv]
     robot_log = workdir / "robot.npz"
     ctrl_log = workdir / "controller.npz"
     rabic = [sys.executable, "-m", "rabic_cli.main"]
@@ -169,41 +156,42 @@ def run_over_zenoh(
     scenario: Scenario,
     out_dir: Path | None,
     opts: RunOptions,
-    zenoh_ns: argparse.Namespace | None,
+    zenoh_argv: tuple[str, ...] = (),
     *,
     emulator: SideLaunch = SideLaunch(),
     controller: SideLaunch = SideLaunch(),
     timeout_s: float = 600.0,
 ) -> dict[str, Any]:
-    """The lock-step counterpart of :func:`rabic_cli.runner.run_inprocess`.
+    """The lock-step counterpart of :func:`rabic_scenarios.runner.run_inprocess`.
 
-    ``emulator``, ``controller`` and ``timeout_s`` as in :func:`run_lockstep_pair`.
+    ``zenoh_argv``, ``emulator``, ``controller`` and ``timeout_s`` as in
+    :func:`run_lockstep_pair`.
     """
-    from rabic_cli.backends import make_backend
+    from rabic_scenarios.factories import make_backend
 
     params = scenario_params(scenario, opts)
     probe = make_backend(scenario.model, scenario.name, scenario.box_mass_kg, opts.no_obstacle)
     meta = probe.meta
-    extra: dict[str, Any] = getattr(probe, "describe", dict)()
+    description = probe.describe()
     probe.close()
     duration = opts.duration_s if opts.duration_s is not None else scenario.duration_s
     steps = round(duration / meta.period_s)
     n_terms = params.n_terms if isinstance(params, RabicParams) else 1
     with tempfile.TemporaryDirectory(prefix="rabic-lockstep-") as tmp:
         robot_log, ctrl_log, wall = run_lockstep_pair(
-            scenario, steps, Path(tmp), opts, zenoh_ns, timeout_s, emulator=emulator, controller=controller
+            scenario, steps, Path(tmp), opts, zenoh_argv, timeout_s, emulator=emulator, controller=controller
         )
         log = merge_logs(robot_log, ctrl_log, steps, meta.dof, n_terms)
-    return finish_run(
-        scenario,
-        params.name,
-        opts,
-        "zenoh",
-        wall,
-        duration,
-        meta,
-        extra,
-        log,
-        out_dir,
-        f"{scenario.name} (zenoh)",
+    run = FinishedRun(
+        scenario=scenario,
+        params_name=params.name,
+        opts=opts,
+        transport="zenoh",
+        wall_s=wall,
+        duration_s=duration,
+        meta=meta,
+        robot_description=description,
+        log=log,
+        title=f"{scenario.name} (zenoh)",
     )
+    return finish_run(run, out_dir)

@@ -9,7 +9,7 @@ from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
-from rabic_cli.runlog import SCENE_DECIMATION, RunLog
+from rabic_scenarios.runlog import SCENE_DECIMATION, RunLog
 
 
 def _array_schema(title: str, fields: dict[str, str]) -> bytes:

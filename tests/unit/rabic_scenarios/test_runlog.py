@@ -8,8 +8,8 @@ import pytest
 from controller_service.base import make_controller
 from controller_service.params import load_shipped
 from controller_service.trajectories import paper_fr3_trajectory
-from rabic_cli.runlog import BufferLog, RunLog
 from rabic_contract.robot import RobotState
+from rabic_scenarios.runlog import BufferLog, RunLog
 
 FIELDS = (
     *("t_s", "q", "dq", "tau_cmd", "tau_applied", "tau_measured", "tau_ext", "theta_d", "theta_r"),

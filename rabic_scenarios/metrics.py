@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from rabic_cli.runlog import RunLog
+from rabic_scenarios.runlog import RunLog
 
 CONTACT_THRESHOLD_N = 1.0  # contact force above this marks the impact
 POST_WINDOW_S = 1.0  # window after a peak

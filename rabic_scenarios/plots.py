@@ -7,7 +7,7 @@ from pathlib import Path
 import matplotlib
 from matplotlib.figure import Figure
 
-from rabic_cli.runlog import RunLog
+from rabic_scenarios.runlog import RunLog
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt

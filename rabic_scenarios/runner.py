@@ -8,18 +8,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from controller_service.base import Controller, make_controller
 from controller_service.params import ControllerParams, RabicParams, load_params, load_shipped
-from rabic_cli.backends import make_backend
-from rabic_cli.mcap_log import write_run_mcap
-from rabic_cli.metrics import compute_metrics
-from rabic_cli.plots import write_plots
-from rabic_cli.runlog import SCENE_DECIMATION, RunLog
-from rabic_cli.scenarios import Scenario
 from rabic_contract.robot import RobotBackend, RobotMeta
-from robot_emulator.mujoco_robot import MujocoRobot
+from rabic_scenarios.catalog import Scenario, initial_state
+from rabic_scenarios.factories import make_backend
+from rabic_scenarios.mcap_log import write_run_mcap
+from rabic_scenarios.metrics import compute_metrics
+from rabic_scenarios.plots import write_plots
+from rabic_scenarios.runlog import SCENE_DECIMATION, RunLog
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,14 +41,7 @@ def scenario_params(scenario: Scenario, opts: RunOptions) -> ControllerParams:
     return load_params(opts.params_file) if opts.params_file else load_shipped(scenario.params)
 
 
-def initial_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """q(0) = θd(0), q̇(0) = θ̇d(0) (RABIC_NOTES.md: starting from rest kicks ~25 Nm)."""
-    ev = scenario.trajectory().evaluator()
-    ev.evaluate(0.0)
-    return ev.q.copy(), ev.dq.copy()
-
-
-def run_loop(backend: MujocoRobot | RobotBackend, ctrl: Controller, steps: int, log: RunLog) -> float:
+def run_loop(backend: RobotBackend, ctrl: Controller, steps: int, log: RunLog) -> float:
     """The closed loop: state k → command k → step. Returns the loop's wall time [s]."""
     state = backend.state()
     ctrl.reset(state.time_s, state.q_rad, state.dq_rad_per_s, state.tau_cmd_Nm, align_reference=False)
@@ -69,6 +59,35 @@ def run_loop(backend: MujocoRobot | RobotBackend, ctrl: Controller, steps: int, 
     wall = time.perf_counter() - t0
     log.check_attached()
     return wall
+
+
+@dataclass(frozen=True, slots=True)
+class FinishedRun:
+    """A run that has ended, on either transport, ready for its metrics and outputs.
+
+    Attributes:
+        scenario: what ran.
+        params_name: the controller parameter set.
+        opts: how it ran.
+        transport: ``"inprocess"`` or ``"zenoh"``.
+        wall_s: wall time of the closed loop [s].
+        duration_s: simulated time [s].
+        meta: the robot's meta.
+        robot_description: the backend's :meth:`~rabic_contract.robot.RobotBackend.describe`.
+        log: the per-step log.
+        title: the plots' title.
+    """
+
+    scenario: Scenario
+    params_name: str
+    opts: RunOptions
+    transport: str
+    wall_s: float
+    duration_s: float
+    meta: RobotMeta
+    robot_description: dict[str, Any]
+    log: RunLog
+    title: str
 
 
 def run_inprocess(
@@ -89,49 +108,47 @@ def run_inprocess(
         n_terms = params.n_terms if isinstance(params, RabicParams) else 1
         log = RunLog(steps=steps, dof=meta.dof, n_terms=n_terms)
         wall = run_loop(backend, ctrl, steps, log)
-        extra: dict[str, Any] = getattr(backend, "describe", dict)()
+        description = backend.describe()
     finally:
         backend.close()
-    title = f"{scenario.name} ({ctrl.kind.upper()})"
-    return finish_run(
-        scenario, params.name, opts, "inprocess", wall, duration, meta, extra, log, out_dir, title
+    run = FinishedRun(
+        scenario=scenario,
+        params_name=params.name,
+        opts=opts,
+        transport="inprocess",
+        wall_s=wall,
+        duration_s=duration,
+        meta=meta,
+        robot_description=description,
+        log=log,
+        title=f"{scenario.name} ({ctrl.kind.upper()})",
     )
+    return finish_run(run, out_dir)
 
 
-def finish_run(
-    scenario: Scenario,
-    params_name: str,
-    opts: RunOptions,
-    transport: str,
-    wall_s: float,
-    duration_s: float,
-    meta: RobotMeta,
-    extra: dict[str, Any],
-    log: RunLog,
-    out_dir: Path | None,
-    title: str,
-) -> dict[str, Any]:
+def finish_run(run: FinishedRun, out_dir: Path | None) -> dict[str, Any]:
     """Metrics of a finished run (either transport); writes ``out_dir/NAME/`` if given."""
+    scenario, opts, meta, log = run.scenario, run.opts, run.meta, run.log
     metrics: dict[str, Any] = {
         "scenario": scenario.name,
         "robot": scenario.model,
         "controller": scenario.controller,
-        "params": params_name,
+        "params": run.params_name,
         "box_mass_kg": None if opts.no_obstacle else scenario.box_mass_kg,
         "no_obstacle": opts.no_obstacle,
-        "transport": transport,
-        "wall_s": round(wall_s, 4),
-        "realtime_factor": round(duration_s / wall_s, 2) if wall_s > 0 else None,
+        "transport": run.transport,
+        "wall_s": round(run.wall_s, 4),
+        "realtime_factor": round(run.duration_s / run.wall_s, 2) if run.wall_s > 0 else None,
         "joint_names": list(meta.joint_names),
         "gravity_compensated": meta.gravity_compensated,
-        **extra,
+        **run.robot_description,
     }
     metrics.update(compute_metrics(log, meta.period_s))
     if out_dir is not None:
         run_dir = out_dir / (scenario.name + ("-free" if opts.no_obstacle else ""))
         run_dir.mkdir(parents=True, exist_ok=True)
         if opts.write_outputs:
-            write_plots(log, list(meta.joint_names), title, run_dir)
+            write_plots(log, list(meta.joint_names), run.title, run_dir)
             metrics["mcap_messages"] = write_run_mcap(log, run_dir / "log.mcap")
         (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     return metrics
