@@ -110,6 +110,8 @@ class LimitParams:
 
 
 SignMode = Literal["sign", "tanh"]
+AntiWindup = Literal["none", "integrator", "conditional"]
+ANTI_WINDUP_MODES: tuple[AntiWindup, ...] = ("none", "integrator", "conditional")
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,7 +131,32 @@ class RabicParams:
         l: finite-time exponent, in (1/2, 1) (RABIC_NOTES.md item 2).
         l1, l2: Taylor orders of the ∫ξ2 and ξ2 terms, >= 0 (Eq. 8).
         eps: regulariser of |ξ1|^(2(l-1)) at ξ1 = 0, > 0.
-        anti_windup: freeze ∫e on joints whose torque saturates.
+        anti_windup: what is frozen on a joint whose command the controller's limiter
+            changed this tick (saturation or rate limit):
+
+            - ``"none"``: nothing; Eqs. 9-10 and ∫e integrate whatever the actuator does
+              (the paper, literally).
+            - ``"integrator"``: ∫e only, in either direction (the first implementation's
+              behaviour; φ̂ and ψ̂ still integrate).
+            - ``"conditional"`` (default): conditional integration on that joint. The
+              adaptation terms ``ρφ z γ`` and ``ρψ |z|`` are dropped while they would drive
+              the command further past the limit it hit (``(v − τ) z > 0``, ``v`` the law's
+              unclipped output, ``τ`` the limited one), and ∫e likewise while
+              ``(v − τ) e > 0``; the leakage ``−σ φ̂``, ``−σ ψ̂`` keeps acting. Why: Eq. 11's
+              proof substitutes the designed torque into Eq. 2; on a clipped joint the plant
+              sees ``τ`` instead, ż gains ``(v − τ)/D̂``, which has the sign of z there, and
+              V̇ loses its bound whatever the estimates do. Integrating then only moves φ̂, ψ̂
+              (their part of V grows like ``ρ ∫ z²``) without changing the applied torque,
+              and the wound-up estimates act as a large wrong torque when the joint leaves
+              the limit (the first-round B.3 wheel: φ̂ to 1280, 1.35 in free space). Frozen,
+              the estimates' part of V cannot grow during saturation (leakage only shrinks
+              it), and outside the clipped set the law and the proof are the paper's.
+              A joint held at a limit by a z of the other sign keeps adapting, which brings
+              it back off the limit. No gain to choose (unlike back-calculation) and no bound
+              to guess (unlike projection, ``phi_bound``, which winds up to its bound).
+
+            TOML also takes the booleans of older files: ``true`` = ``"integrator"``,
+            ``false`` = ``"none"``.
         phi_bound: optional bound on |φ̂| (elementwise clamp); ``inf`` = none.
         sign_mode: ``"sign"`` (the paper) or ``"tanh"`` (boundary layer).
         boundary_layer: width ϵ of ``tanh(z/ϵ)`` when ``sign_mode == "tanh"``.
@@ -151,7 +178,7 @@ class RabicParams:
     l1: int = 1
     l2: int = 1
     eps: float = 1e-6
-    anti_windup: bool = True
+    anti_windup: AntiWindup = "conditional"
     phi_bound: float = math.inf
     sign_mode: SignMode = "sign"
     boundary_layer: float = 0.01
@@ -176,6 +203,12 @@ class RabicParams:
             raise ParameterError("eps", f"is {self.eps!r}", "a finite number > 0")
         if math.isnan(self.phi_bound) or self.phi_bound <= 0:
             raise ParameterError("phi_bound", f"is {self.phi_bound!r}", "> 0 or inf")
+        if isinstance(self.anti_windup, bool):  # older parameter files
+            object.__setattr__(self, "anti_windup", "integrator" if self.anti_windup else "none")
+        if self.anti_windup not in ANTI_WINDUP_MODES:
+            raise ParameterError(
+                "anti_windup", f"is {self.anti_windup!r}", "'none', 'integrator' or 'conditional'"
+            )
         if self.sign_mode not in ("sign", "tanh"):
             raise ParameterError("sign_mode", f"is {self.sign_mode!r}", "'sign' or 'tanh'")
         if not (math.isfinite(self.boundary_layer) and self.boundary_layer > 0):

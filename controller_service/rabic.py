@@ -13,7 +13,10 @@ step  paper                        computes
 5     Eq. 6, control law           v = ξ1 + k1 (2l−1) |ξ1|_ε^(2l−2) ξ2 + k2 sig^(2l−1)(z)
                                        + τ̂ + ψ̂ sign(z),  τ = limit(D̂ v)
 6     Eqs. 9-10, adaptive laws     φ̂ += Δt (ρφ z γ − σφ φ̂),  ψ̂ += Δt (ρψ |z| − σψ ψ̂)
-      (and the integrator)         ∫e += Δt e, frozen on saturated joints (anti-windup)
+      (and the integrator)         ∫e += Δt e; on a clipped joint, by ``anti_windup``:
+                                   φ̂, ψ̂ and ∫e held while they would push further
+                                   past the limit (``"conditional"``), ∫e held
+                                   (``"integrator"``) or nothing held (``"none"``)
 7     Eq. 4, integration           δ̇ += Δt δ̈,  δ += Δt δ̇  (semi-implicit Euler)
 ====  ===========================  ==========================================================
 
@@ -117,6 +120,7 @@ class RabicController:
         self.psi_hat = states[m]
         self.xi1_offset = states[m + 1]
         self._adaptive = states[: m + 1]  # φ̂ and ψ̂ (cleared on reset)
+        self._n_adaptive = m + 1  # increment rows of φ̂ and ψ̂ (the anti-windup drops them)
         self._z_gamma = increments[:m]  # z γ, scaled by Δt ρφ in step 6
         self._abs_z = increments[m]  # |z|, scaled by Δt ρψ in step 6
         self._mu_e_dt = increments[m + 1]
@@ -165,7 +169,8 @@ class RabicController:
         self._bounded = params.phi_bound != np.inf
         self._tanh = params.sign_mode == "tanh"
         self._inv_bl = 1.0 / params.boundary_layer
-        self._anti_windup = params.anti_windup
+        self._anti_windup = params.anti_windup != "none"
+        self._conditional = params.anti_windup == "conditional"
         self._l1, self._l2 = params.l1, params.l2
         self._higher_powers = params.l1 > 1 or params.l2 > 1  # γ rows beyond ξ1, ξ2
 
@@ -297,17 +302,36 @@ class RabicController:
 
             states ← [1 − Δt σφ; 1 − Δt σψ; 1] states + [Δt ρφ; Δt ρψ; 1] [z γ; |z|; Δt μ e]
 
-        ∫e is frozen on joints whose torque saturated this tick (anti-windup). ψ̂ stays >= 0
-        by construction (0 < 1 − Δt σψ < 1 and |z| >= 0): no clamp needed. With a finite
-        ``phi_bound``, φ̂ is clamped elementwise to ±bound.
+        On joints the limiter clipped this tick (anti-windup, see
+        :attr:`~controller_service.params.RabicParams.anti_windup`): ``"conditional"`` drops
+        the increments of φ̂ and ψ̂ where ``(v − τ) z > 0`` and that of ∫e where
+        ``(v − τ) e > 0`` (v: the unclipped command, τ: the limited one), so an estimate
+        stops where its growth would push the command further past the limit and leakage
+        alone acts; ``"integrator"`` drops ∫e's increment on every clipped joint. ψ̂ stays
+        >= 0 by construction (0 < 1 − Δt σψ < 1 and |z| >= 0): no clamp needed. With a
+        finite ``phi_bound``, φ̂ is clamped elementwise to ±bound.
         """
         z_rows = self._z_rows
         z_rows[...] = self.z
         np.multiply(self.gamma, z_rows, out=self._z_gamma)
         mu_e_dt = self._mu_e_dt
         np.multiply(self._mu_dt, self.e, out=mu_e_dt)
-        if self._anti_windup and self.limiter.any_limited:
-            mu_e_dt[self.limiter.limited] = 0.0
+        if self._anti_windup and self.limiter.any_limited:  # rare: only while clipping
+            clipped = self.limiter.limited
+            if self._conditional:
+                # a few joints, one or two clipped: a Python loop is several times cheaper
+                # than boolean-mask numpy calls here
+                v, tau, z, e = self._v.tolist(), self.tau.tolist(), self.z.tolist(), self.e.tolist()
+                inc, na = self._increments, self._n_adaptive
+                for i, c in enumerate(clipped.tolist()):
+                    if c:
+                        past = v[i] - tau[i]  # > 0: clipped from above (the law asked for more)
+                        if past * z[i] > 0.0:
+                            inc[:na, i] = 0.0
+                        if past * e[i] > 0.0:
+                            mu_e_dt[i] = 0.0
+            else:
+                mu_e_dt[clipped] = 0.0
         self._states_and_increments *= self._update_factor
         self._states += self._increments
         if self._bounded:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -142,3 +143,51 @@ def test_anti_windup_freezes_integral_under_saturation() -> None:
         ctrl.compute(k * DT, q, dq, np.zeros(1))
         assert ctrl.limiter.limited[0]
     np.testing.assert_array_equal(ctrl.xi1_offset, before)
+
+
+@pytest.mark.parametrize("mode", ["none", "integrator", "conditional"])
+def test_adaptation_against_a_limit(mode: str) -> None:
+    """A joint held at its limit by a robot that cannot move (q fixed far from θr).
+
+    The paper's laws (``"none"``, and ``"integrator"``, which holds only ∫e) wind φ̂ and ψ̂
+    up without changing the applied torque; conditional integration holds them, up to the
+    leakage, while z pushes the command into the limit.
+    """
+    params = one_dof_params(2.0, 2.0, anti_windup=mode)
+    limited = dataclasses.replace(params, limits=LimitParams(dof=1, tau_max_Nm=(0.5,)))
+    ctrl = RabicController(limited, SINE, DT)
+    q, dq = np.array([-2.0]), np.array([0.0])  # far below θr: z > 0, the law asks for +
+    ctrl.reset(0.0, np.array([0.2]), np.array([0.5]))
+    ctrl.compute(0.0, q, dq, np.zeros(1))
+    phi0, psi0 = ctrl.phi_hat.copy(), ctrl.psi_hat.copy()
+    for k in range(1, 2000):
+        tau = ctrl.compute(k * DT, q, dq, np.zeros(1))
+        assert tau[0] == 0.5 and ctrl.z[0] > 0
+    growth = float(np.max(np.abs(ctrl.phi_hat - phi0)))
+    if mode == "conditional":
+        assert growth < 1e-3 * float(np.max(np.abs(phi0)) + 1.0)
+        assert ctrl.psi_hat[0] <= psi0[0]
+    else:
+        assert growth > 10.0 and ctrl.psi_hat[0] > psi0[0]
+
+
+def test_conditional_integration_keeps_adapting_off_the_limit() -> None:
+    """A clipped joint whose z points back off the limit keeps adapting (it helps leave it)."""
+    params = one_dof_params(2.0, 2.0, anti_windup="conditional")
+    limited = dataclasses.replace(params, limits=LimitParams(dof=1, tau_max_Nm=(0.5,)))
+    ctrl = RabicController(limited, SINE, DT)
+    ctrl.reset(0.0, np.array([0.2]), np.array([0.5]))
+    ctrl.compute(0.0, np.array([0.2]), np.array([0.5]), np.zeros(1))
+    ctrl._phi[0] = 100.0  # a large constant estimate: v > 0.5, clipped from above, though z < 0
+    q = np.array([1.5])  # above θr: z < 0
+    before = ctrl.phi_hat[0, 0]
+    ctrl.compute(DT, q, np.array([0.5]), np.zeros(1))
+    assert ctrl.limiter.limited[0] and ctrl.tau[0] == 0.5 and ctrl.z[0] < 0
+    assert ctrl.phi_hat[0, 0] < before * (1 - DT * 0.005) - 1e-9  # the z γ term acted
+
+
+def test_old_boolean_anti_windup_is_read() -> None:
+    assert one_dof_params(1.0, 1.0, anti_windup=True).anti_windup == "integrator"
+    assert one_dof_params(1.0, 1.0, anti_windup=False).anti_windup == "none"
+    with pytest.raises(ValueError, match="anti_windup"):
+        one_dof_params(1.0, 1.0, anti_windup="clamp")

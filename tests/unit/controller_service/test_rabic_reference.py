@@ -3,7 +3,8 @@
 The reference below is written from RABIC_NOTES.md ("Discrete-time algorithm") one joint
 and one scalar at a time, with none of the controller's buffers or fused updates: if the
 vectorised controller and it agree to rounding on random inputs (contact, saturation,
-higher Taylor orders, the tanh option, a rate limit), the controller computes Eqs. 4-10.
+higher Taylor orders, the tanh option, a rate limit, each anti-windup mode), the controller
+computes Eqs. 4-10.
 """
 
 from __future__ import annotations
@@ -82,12 +83,22 @@ class ScalarRabic:
             saturated = tau != u
             self.tau_last[i] = tau
             out.append(tau)
+            # anti-windup: what a clipped joint holds (u - tau > 0: clipped from above)
+            past = u - tau
+            if p.anti_windup == "conditional":
+                adapt = not (saturated and past * z > 0)
+                integrate = not (saturated and past * e > 0)
+            else:
+                adapt = True
+                integrate = not (p.anti_windup == "integrator" and saturated)
             # Eqs. 9-10 (explicit Euler, leakage), |φ̂| bound
             for k in range(p.n_terms):
-                f = self.phi[i][k] + DT * (p.rho_phi[i] * z * gamma[k] - p.sigma_phi[i] * self.phi[i][k])
+                rate = p.rho_phi[i] * z * gamma[k] if adapt else 0.0
+                f = self.phi[i][k] + DT * (rate - p.sigma_phi[i] * self.phi[i][k])
                 self.phi[i][k] = min(max(f, -p.phi_bound), p.phi_bound)
-            self.psi[i] = max(0.0, self.psi[i] + DT * (p.rho_psi[i] * abs(z) - p.sigma_psi[i] * self.psi[i]))
-            if not (p.anti_windup and saturated):
+            rate_psi = p.rho_psi[i] * abs(z) if adapt else 0.0
+            self.psi[i] = max(0.0, self.psi[i] + DT * (rate_psi - p.sigma_psi[i] * self.psi[i]))
+            if integrate:
                 self.offset[i] += DT * p.mu[i] * e
             # semi-implicit Euler of the reference model
             self.delta_dot[i] += DT * dd
@@ -100,10 +111,22 @@ def _variants() -> list[tuple[str, RabicParams, SineTrajectory]]:
     wmm = load_shipped("paper_wmm_rabic")
     assert isinstance(fr3, RabicParams) and isinstance(wmm, RabicParams)
     tight = LimitParams(dof=7, tau_max_Nm=(3.0,) * 4 + (1.0,) * 3, tau_rate_max_Nm_per_s=200.0)
+    wmm_tight = LimitParams(dof=9, tau_max_Nm=(1.0, 1.0, 3.0, 3.0, 3.0, 3.0, 1.0, 1.0, 1.0))
     return [
         ("fr3", fr3, paper_fr3_trajectory()),
         ("wmm", wmm, paper_wmm_trajectory()),
         ("fr3-saturating", dataclasses.replace(fr3, limits=tight), paper_fr3_trajectory()),
+        (
+            "fr3-saturating-integrator",
+            dataclasses.replace(fr3, limits=tight, anti_windup="integrator"),
+            paper_fr3_trajectory(),
+        ),
+        (
+            "wmm-saturating-paper-literal",
+            dataclasses.replace(wmm, limits=wmm_tight, anti_windup="none"),
+            paper_wmm_trajectory(),
+        ),
+        ("wmm-saturating", dataclasses.replace(wmm, limits=wmm_tight), paper_wmm_trajectory()),
         (
             "fr3-orders-2-3-tanh",
             dataclasses.replace(fr3, l1=2, l2=3, sign_mode="tanh"),
@@ -138,5 +161,5 @@ def test_controller_equals_scalar_reference(name: str, params: RabicParams, traj
         saturated_steps += bool(ctrl.limiter.any_limited)
     np.testing.assert_allclose(ctrl.phi_hat, np.array(ref.phi), rtol=1e-10, atol=1e-11)
     np.testing.assert_allclose(ctrl.psi_hat, np.array(ref.psi), rtol=1e-10, atol=1e-11)
-    if name == "fr3-saturating":
-        assert saturated_steps > 500, "the saturating variant must exercise the limiter and anti-windup"
+    if "saturating" in name:
+        assert saturated_steps > 500, "the saturating variants must exercise the limiter and anti-windup"
