@@ -21,7 +21,17 @@ from rabic_scenarios.catalog import Scenario
 from rabic_scenarios.runlog import RunLog
 from rabic_scenarios.runner import FinishedRun, RunOptions, finish_run, scenario_params
 
-CONTROLLER_FIELDS = ("tau_cmd", "theta_d", "theta_r", "xi1", "xi2", "z", "psi_hat", "phi_hat")
+CONTROLLER_FIELDS = (
+    "tau_cmd",
+    "theta_d",
+    "theta_r",
+    "ctrl_limited",
+    "xi1",
+    "xi2",
+    "z",
+    "psi_hat",
+    "phi_hat",
+)
 ROBOT_FIELDS = (
     "t_s",
     "q",

@@ -17,6 +17,8 @@ def _array_schema(title: str, fields: dict[str, str]) -> bytes:
     for name, kind in fields.items():
         if kind == "array":
             props[name] = {"type": "array", "items": {"type": "number"}}
+        elif kind == "bool_array":
+            props[name] = {"type": "array", "items": {"type": "boolean"}}
         else:
             props[name] = {"type": kind}
     return json.dumps({"title": title, "type": "object", "properties": props}).encode()
@@ -33,7 +35,8 @@ STATE_FIELDS = {
     "contact_force_N": "number",
     "torque_limited": "boolean",
 }
-COMMAND_FIELDS = {"state_seq": "integer", "tau": "array"}
+# limited: per joint, whether the controller's limiter changed this command
+COMMAND_FIELDS = {"state_seq": "integer", "tau": "array", "limited": "bool_array"}
 CONTROLLER_FIELDS = {
     "theta_d": "array",
     "theta_r": "array",
@@ -125,6 +128,7 @@ def write_run_mcap(log: RunLog, path: Path) -> int:
             log.tau_ext.tolist(),
         )
         tc, td, tr = log.tau_cmd.tolist(), log.theta_d.tolist(), log.theta_r.tolist()
+        cl = log.ctrl_limited.tolist()
         er = (log.theta_r - log.q).tolist()
         x1, x2, z, ps = log.xi1.tolist(), log.xi2.tolist(), log.z.tolist(), log.psi_hat.tolist()
         ph = log.phi_hat.reshape(log.steps, -1).tolist()
@@ -148,7 +152,7 @@ def write_run_mcap(log: RunLog, path: Path) -> int:
                 t_ns,
                 k,
             )
-            w.write(c_cmd, {"state_seq": k, "tau": tc[k]}, t_ns, t_ns, k)
+            w.write(c_cmd, {"state_seq": k, "tau": tc[k], "limited": cl[k]}, t_ns, t_ns, k)
             w.write(
                 c_ctl,
                 {

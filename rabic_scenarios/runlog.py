@@ -22,8 +22,20 @@ STATE_FIELDS = {
     "tau_measured": "tau_measured_Nm",
     "tau_ext": "tau_ext_Nm",
 }
-CONTROLLER_FIELDS = {"tau_cmd": "tau", "theta_d": "theta_d", "theta_r": "theta_r"}
+CONTROLLER_FIELDS = {
+    "tau_cmd": "tau",
+    "theta_d": "theta_d",
+    "theta_r": "theta_r",
+    "ctrl_limited": "limiter.limited",  # per joint: the controller's limiter changed the command
+}
 RABIC_FIELDS = {"xi1": "xi1", "xi2": "xi2", "z": "z", "psi_hat": "psi_hat", "phi_hat": "phi_hat"}
+
+
+def _attr(obj: Any, path: str) -> Any:
+    """``obj.a.b`` for ``path == "a.b"``."""
+    for name in path.split("."):
+        obj = getattr(obj, name)
+    return obj
 
 
 def _owner(a: np.ndarray) -> np.ndarray | None:
@@ -81,7 +93,7 @@ class BufferLog:
 
     def still_bound(self, obj: Any, attrs: dict[str, str]) -> bool:
         """Whether ``obj.<attr>`` are still the buffers this log copies."""
-        return all(getattr(obj, a) is self.buffers[n] for n, a in attrs.items())
+        return all(_attr(obj, a) is self.buffers[n] for n, a in attrs.items())
 
 
 @dataclass
@@ -99,6 +111,7 @@ class RunLog:
     q: FloatArray = field(init=False)
     dq: FloatArray = field(init=False)
     tau_cmd: FloatArray = field(init=False)  # controller output sent at tick k
+    ctrl_limited: NDArray[np.bool_] = field(init=False)  # the controller's limiter clipped tau_cmd[k]
     tau_applied: FloatArray = field(init=False)  # what the robot applied at tick k (state k)
     tau_measured: FloatArray = field(init=False)
     tau_ext: FloatArray = field(init=False)
@@ -110,7 +123,7 @@ class RunLog:
     psi_hat: FloatArray = field(init=False)
     phi_hat: FloatArray = field(init=False)  # (steps, dof, n_terms)
     contact_force: FloatArray = field(init=False)  # (steps,)
-    torque_limited: NDArray[np.bool_] = field(init=False)  # (steps,)
+    torque_limited: NDArray[np.bool_] = field(init=False)  # (steps,): the robot's own flag
     scene: list[dict[str, Any]] = field(default_factory=list)
     n: int = 0
     _state_log: BufferLog | None = field(default=None, init=False, repr=False)
@@ -140,6 +153,7 @@ class RunLog:
         self.phi_hat = np.zeros((s, d, self.n_terms))
         self.contact_force = np.zeros(s)
         self.torque_limited = np.zeros(s, dtype=bool)
+        self.ctrl_limited = np.zeros((s, d), dtype=bool)
 
     def attach(self, state: RobotState, ctrl: Any) -> None:
         """Log ``state``'s and ``ctrl``'s buffers by blocks from now on (before recording).
@@ -152,7 +166,7 @@ class RunLog:
         attrs = dict(CONTROLLER_FIELDS)
         if ctrl.kind == "rabic":
             attrs.update(RABIC_FIELDS)
-        self._ctrl_log = BufferLog(self.steps, {n: getattr(ctrl, a) for n, a in attrs.items()})
+        self._ctrl_log = BufferLog(self.steps, {n: _attr(ctrl, a) for n, a in attrs.items()})
         self._ctrl_obj = ctrl
         self._ctrl_attrs = attrs
         for log in (self._state_log, self._ctrl_log):
@@ -188,6 +202,7 @@ class RunLog:
         self.tau_cmd[k] = ctrl.tau
         self.theta_d[k] = ctrl.theta_d
         self.theta_r[k] = ctrl.theta_r
+        self.ctrl_limited[k] = ctrl.limiter.limited
         if ctrl.kind == "rabic":
             self.xi1[k] = ctrl.xi1
             self.xi2[k] = ctrl.xi2

@@ -143,7 +143,7 @@ def finish_run(run: FinishedRun, out_dir: Path | None) -> dict[str, Any]:
         "gravity_compensated": meta.gravity_compensated,
         **run.robot_description,
     }
-    metrics.update(compute_metrics(log, meta.period_s))
+    metrics.update(compute_metrics(log, meta.period_s, meta.tau_max_Nm))
     if out_dir is not None:
         run_dir = out_dir / (scenario.name + ("-free" if opts.no_obstacle else ""))
         run_dir.mkdir(parents=True, exist_ok=True)

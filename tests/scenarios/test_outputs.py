@@ -34,12 +34,23 @@ def test_scenario_run_writes_outputs(tmp_path: Path) -> None:
     m = json.loads((run / "metrics.json").read_text())
     for key in (
         "scenario", "robot", "controller", "box_mass_kg", "duration_s", "steps", "wall_s",
-        "impact_time_s", "peak_contact_force_N", "post_impact_mean_force_N", "final_contact_force_N",
+        "metrics_version", "impact_time_s", "impact_peak_force_N", "force_windows_N",
+        "post_impact_mean_force_N", "second_post_impact_mean_force_N",
+        "post_impact_mean_force_to_end_N", "post_impact_max_force_N", "last_1s_mean_force_N",
+        "final_contact_force_N", "peak_contact_force_N", "post_peak_mean_force_N",
+        "tau_ext_impact_peak_Nm", "tau_ext_windows_Nm", "tau_ext_post_impact_mean_abs_Nm",
+        "tau_ext_post_impact_max_abs_Nm", "tau_ext_settled_mean_abs_Nm",
         "box_max_tilt_deg", "box_toppled", "box_displacement_m", "peak_abs_tau_ext_Nm",
         "final_abs_tau_ext_Nm", "rms_torque_rate_Nm_per_step", "tracking_rms_rad",
-        "post_peak_mean_abs_tau_ext_Nm", "gravity_compensated",
+        "post_peak_mean_abs_tau_ext_Nm", "gravity_compensated", "torque_limited_steps",
+        "controller_limited_steps", "robot_clipped_steps", "torque_at_limit_steps",
+        "robot_torque_limited_flag_steps", "adaptive_max_abs",
     ):  # fmt: skip
         assert key in m, key
+    assert m["metrics_version"] == 2
+    assert len(m["torque_limited_steps"]) == 7 and len(m["torque_at_limit_steps"]) == 7
+    assert set(m["adaptive_max_abs"]) == {"phi_hat", "psi_hat"}
+    assert len(m["adaptive_max_abs"]["phi_hat"]) == 7
     assert m["steps"] == 300 and m["controller"] == "rabic" and m["robot"] == "fr3"
     assert set(m["tracking_rms_rad"]) == {"ref", "desired"}
     for png in ("contact_force.png", "control_effort.png", "tracking_error.png", "adaptive_parameters.png"):
