@@ -93,11 +93,21 @@ class FR3SceneParams:
     ``θd1(t) = 0.7 sin(ωt)(1 − exp(−ωt)(1 + ωt))``, ``θd2..7 = 0.38, 1.01, −2.3, −0.51, 2.45,
     1.17``. At that pose the wrist (link 6 housing, link 7) is 0.44–0.52 m from the joint-1
     axis at heights 0.25–0.42 m, the flange pointing down, and moves tangentially. The box
-    centre sits at radius 0.48 m, azimuth 0.025 rad, its x axis radial (yaw = azimuth), so
-    the wrist pushes square onto its +y face. A kinematic sweep of θ1 (other joints at
-    θd) puts the first contact, link-6 housing on the box face at (0.40, 0.16, 0.36) m,
-    at θ1 = −0.40 rad (t ≈ 12.2 s on the desired trajectory), before the paper's PD peak
-    at θ1 ≈ −0.54 rad (t ≈ 13.2 s). Nothing touches the box during the positive sweep.
+    centre sits at radius 0.48 m, azimuth 0.125 rad, its x axis radial (yaw = azimuth), so
+    the wrist pushes square onto its +y face. The first contact, the link-6 housing on the
+    box face's inner edge near (0.38, 0.20, 0.36) m, comes at θ1 ≈ −0.30 rad (t ≈ 11.6 s
+    under RABIC, 11.8 s under PD, which lags), 0.36 rad before the sweep's extreme
+    (θd1 = −0.664 rad at t = 15 s). Nothing touches the box during the positive sweep.
+
+    Why 0.36 rad: the box must be pushable by PD and not by RABIC. A push on the wrist is a
+    moment about joint 1 *and* about joint 3 (nearly coaxial with it: θd2 = 0.38 tilts it by
+    22°), so both joints' stiffnesses act in series: PD's kp = 31.2 and 9.6 give ~7 Nm/rad,
+    and PD reaches the box's sliding torque only once θd1 has run ~0.3 rad past the contact
+    (the first scene's contact at −0.40 rad left 0.26 rad: PD peaked at 3.0 Nm and moved the
+    box 4.7 mm). RABIC's references yield with Kr = 10 and 1 on joints 1 and 3 in series
+    (~0.9 Nm/rad) plus the damping Br θ̇d1: its push stays near 2 Nm whatever the overrun.
+    The contact is then 1.3 s before PD breaks the box loose (t ≈ 13 s, the paper's PD
+    peak at 13.2 s).
 
     Friction arithmetic (default ``box_friction`` 0.6, which wins all the box's contacts
     through its geom priority): sliding needs ``μ m g = 0.6 · 1.766 · 9.81 ≈ 10.4 N``; the
@@ -116,24 +126,25 @@ class FR3SceneParams:
         pedestal_height_m: top of the fixed pedestal [m]; 0 puts the box on the floor.
         pedestal_size_xy_m: pedestal footprint [m], centred under the box.
         box_solref: MuJoCo ``solref`` (time constant [s], damping ratio) of the box's
-            contacts (it has geom priority, so it sets the robot–box contact). MuJoCo's
-            default 0.02 s makes the wrist–box contact rigid: the first touch gives an
-            impact spike (≈ 6.6 Nm on joint 1 under both controllers) that masks the
-            quasi-static push the paper reports (its RABIC peak comes 2.5 s after the
-            touch). 0.15 s is a padded contact (≈ 6–8 mm compression at the ≈ 7 N push,
-            like the real obstacle and the robot's covers); with it the joint-1 peak is
-            the push itself. D beats C for time constants ≈ 0.13–0.22 s.
+            contacts (it has geom priority, so it sets the robot–box contact). 0.1 s: a
+            padded box, like the real obstacle and the robot's covers. The first touch
+            accelerates the free 1.766 kg box to the wrist's ~7 cm/s within about one time
+            constant; its reaction is an impact spike on joint 1, the same under either
+            controller, ≈ 3.5 Nm at 0.1 s, 5.4 Nm at 0.05 s and 7.0 Nm at MuJoCo's stiff
+            default 0.02 s. Only at 0.1 s is PD's sustained push (≈ 3.7 Nm) larger than the
+            spike, as in the paper (its PD and RABIC peaks come 1.6 and 4.1 s after the
+            contact).
     """
 
     no_obstacle: bool = False
     box_size_m: _Vec3 = (0.24, 0.30, 0.20)
     box_mass_kg: float = 1.766
     box_friction: float = 0.6
-    box_xy_m: _Vec2 = (0.4799, 0.0120)
-    box_yaw_rad: float = 0.025
+    box_xy_m: _Vec2 = (0.4763, 0.0598)  # radius 0.48 m, azimuth 0.125 rad
+    box_yaw_rad: float = 0.125
     pedestal_height_m: float = 0.20
     pedestal_size_xy_m: _Vec2 = (0.50, 0.50)
-    box_solref: _Vec2 = (0.15, 1.0)
+    box_solref: _Vec2 = (0.1, 1.0)
 
     def __post_init__(self) -> None:
         _check_positive("box_size_m", self.box_size_m)
@@ -205,37 +216,80 @@ class WMMSceneParams:
 
     The base is a box with a free joint; its body frame sits at wheel-axle height midway
     between the wheels, x = heading, so the differential-drive yaw axis passes through the
-    body origin. Both wheel hinges turn about the base's +y axis: equal positive wheel
-    angles roll the base forward along +x. The right wheel is at y = −half_track.
+    body origin (and through FR3 link0, which stands on the base top above it: base yaw and
+    joint 1 turn about the same vertical axis). Both wheel hinges turn about the base's +y
+    axis: equal positive wheel angles roll the base forward along +x. The right wheel is at
+    y = −half_track.
 
-    With the paper's trajectory the arm (link0 yawed by π on the base top) holds the flange
-    ~0.5 m to the base's −y side at z ≈ 0.73 m, pointing down; link 7 spans z ≈ 0.73–0.90 m
-    (capsule with its caps) and sweeps +x (base drive plus joint 1); link 6's horizontal
-    capsules hang down to z ≈ 0.783. The red box top is at 0.45 + 0.168 + 0.16 = 0.778 m,
-    just under link 6, so only link 7 strikes the box's −x face (near its top edge); with a
-    taller box link 6 rides onto the top and presses it down with 1000+ N. The box's y
-    centre (−0.40) is where the flange meets it, so link 7 hits the middle of the face, not
-    a corner. First contact on the desired trajectory: t ≈ 1.15 s (a kinematic check; a PD
-    run with the paper's Scenario-A gains touches at 1.153 s).
+    **Which collision the scene stages, and why.** The paper's trajectory drives the base
+    straight (θd,1 = θd,2 = 8 sin(0.2πt/tf): 0.8 m forward by 6.25 s at r = 0.1 m, ~0.19 m/s
+    around the impact) while arm joint 1 sweeps (θd,3 = 1.2 sin(0.3πt/tf), 0 → 1.2 rad by
+    4.17 s, |θ̇d,3| ≤ 0.45 rad/s); the other joints are fixed. Two collisions fit that
+    trajectory: the base carrying the arm into a box ahead, or the sweep striking a box
+    beside the base's path. Section 4 (Scenario B) says the contact force "rapidly
+    decrease[s] and eventually approach[es] zero" as θr deviates from θd, and that is only
+    possible when the joint whose reference must yield has a long lever to the contact.
+    With the paper's impedance (Mr = 1, Br = 20, Kr = 1 on every joint) a contact torque τ
+    makes a joint's reference yield at about τ / Br. A wheel feels r/2 = 0.05 m of lever per
+    newton of push along the heading: it yields at F/400 rad/s, against θ̇d ≈ 1.8 rad/s, so
+    a base driven into a box keeps pushing with all its traction (measured on the first
+    scene, where link 7 struck the box's face towards the oncoming base: B.3's force rose
+    from 131 to 196–270 N, 0.5–1.5 s after the impact). Joint 1 feels the contact at
+    ~0.4 m: it yields at 0.4 F / 20 rad/s, and cancels the sweep's 0.4 rad/s at F ≈ 20 N.
+    The scene therefore puts the box **beside the base's path, struck by the sweep on a
+    face parallel to the heading**: the base's motion runs along the face, and only the
+    sweep presses into it. Then under PD the contact holds while θd,3 runs ahead of the
+    stalled arm (until ~7 s), and under RABIC joint 1's reference yields and, because
+    yielding rotates the flange back along its sweep, away from the face, the force falls
+    to the damping-following force Br θ̇d,3 / lever (≈ 15 N) and to zero when θ̇d,3 does
+    (4.17 s).
 
-    The red box is 0.30 m long along the push: with the push at its top edge (h ≈ 0.155 m
-    above its bottom) it would tip before sliding if ``μ h > length/2`` (a 0.16 m box tips
-    at ~0.5 μ m g). The yellow box is 0.60 m long, so a pushed box has ~0.2 m to go before
-    it falls off the far end; it is 0.40 m wide and reaches 0.10 m past the red box on
-    either side, so the sideways part of the sweep (joint 1 moves the flange on a circle)
-    does not tip the box off its side edge.
+    The arm is mounted so that the paper's pose reaches **forward**: link0 yawed by −π/2
+    puts the flange at θ1 = 0 straight ahead of the base (7.4° to the left, 0.5 m from the
+    axis, z ≈ 0.73 m, pointing down), and the positive sweep carries it out to the base's
+    left (76° at θ1 = 1.2). Its world velocity is then mostly sideways: the sweep's backward
+    component (−0.5 θ̇1 sin α) nearly cancels the base's forward 0.19 m/s (t = 1–2.5 s: the
+    flange moves +y at 0.16 → 0.06 m/s, +x at 0.04–0.07 m/s). With the previous mount (yaw π,
+    flange on the base's right) every point the sweep reaches also moves forward with the
+    base, so any box it strikes is also pushed by the base.
 
-    Which boxes move is set by the drive, not by the scene: quasi-statically the contact
-    force along the heading equals the drive wheels' traction, at most
-    ``2 τ_wheel / r = 2 · 8 / 0.1 = 160 N`` (``WHEEL_TAU_MAX_Nm`` in ``wmm.py``) — more
-    than the 22 / 44 N that keep the 2.5 / 5 kg boxes sliding, less than the 177 N of the
-    20 kg box. Under PD the impact shoves the 20 kg box ~0.1 m, then the base stalls with
-    its wheels at the torque limit and keeps pressing (Scenario A.3); the light boxes are
-    pushed off the far end. With a 40 Nm drive the base shoves the 20 kg box off too.
+    The red box stands on the yellow box, on a table to the left of the base's path: its
+    inner (−y) face at y = 0.36 m, 0.11 m outside the base's flank (the table's near edge at
+    0.30 m, its top at 0.45 m, above the base top, as before). Link 7 and the link-6 housing
+    (z 0.73–0.90 m) meet that face at t ≈ 1.23 s (θ1 ≈ 0.52 rad, flange azimuth ≈ 37°). The
+    box is 0.30 m tall (top at 0.92 m, above the wrist): the wrist strikes a vertical face,
+    not an edge. An edge contact (the first scene's box top just under link 6) lets the
+    capsules ride onto the top, turns the contact normal downwards and wedges the arm
+    between the box and the base's drive (link 6 pressed down with 100–200 N). The box is
+    0.60 m long along the path: as the base advances (0.57 m after the impact) the PD arm,
+    stalled against the face, slides along it and stays in contact. It is 0.36 m wide along
+    the push: with the wrist pushing ~0.18 m above its bottom, ``μ h = 0.9 · 0.18 = 0.16 <
+    w/2 = 0.18``, so a pushed box slides rather than tips.
 
-    The table top (0.45 m) is above the base top (0.40 m): when the push yaws the base (the
-    reaction acts ~0.45 m off its axis) the base corner passes under the table instead of
-    ramming the table edge or the yellow box (which gave 1000+ N base–table forces).
+    **Which boxes move** is set by the robot, not by the box: the FR3 sweeping joint 1 (and
+    joint 3, on the same axis while joint 2 is 0) at 87 Nm pushes ~87 / 0.5 ≥ 170 N at the
+    flange, and its reaction is a yaw moment on the base that the drive wheels hold with at
+    most ``2 τ_wheel b / r = 2 · 8 · 0.25 / 0.1 = 40 Nm`` (the casters swivel, see
+    ``caster_kind``). The light boxes (22 / 44 N of friction) are carried by the sweep for
+    its whole reach (~0.18 m, measured the same for 2–6 kg); the 20 kg box (177 N) needs
+    PD's full push, the base yields in yaw (0.36–0.42 rad measured) and the box moves only
+    0.08–0.13 m (16–24 kg): the paper's "pushed; however, the robot lacks sufficient
+    actuation power to sustain the motion". The yellow box is large enough that none falls
+    off: whether a pushed box falls is then decided by where it stands, not by its mass, and
+    an edge placed between the two travels separates them by 2–3 cm only (measured with the
+    edge 0.14 m from the box's centre: the 16 and 20 kg boxes fell too). So the light boxes
+    are pushed ~0.18 m, not knocked over (the paper's A.1/A.2 differ; see the README).
+
+    Contact properties: the red box's contacts take its own ``red_box_solref`` (priority),
+    MuJoCo's stiff default 0.02 s by default ("collisions with a stiff object", Section 4);
+    0.05 and 0.1 s (a padded box) are checked as variations. The paper's friction 0.9 is the
+    red box on the yellow box (an explicit contact pair); the robot's links meet the box
+    with ``robot_box_friction`` 0.5, the FR3 model's own link friction (MuJoCo would take the
+    larger of the two geoms' values). With 0.9 there too, the base's forward motion drags
+    the stalled arm along the face with 0.9 N of friction per newton of push; that force
+    passes near the joint-1 axis (the friction's moment cancels two thirds of the normal
+    force's), joint 1 barely feels it and RABIC's force after the impact stays ~3× higher
+    (measured: 40–47 N for 1.5 s).
 
     Attributes:
         no_obstacle: leave out the table and both boxes.
@@ -264,27 +318,31 @@ class WMMSceneParams:
             only its own 0.01 kg m^2, and the paper's wheel kd = 24 is unstable at 1 ms
             (kd Δt / I > 2, RABIC_NOTES.md): the wheel chatters between its torque limits.
         caster_kind: what stands at the caster positions (validated, one of
-            ``CASTER_KINDS``). ``"sphere"``: frictionless spheres (condim 1), which leave
-            the base free to slide sideways and to yaw about any point. ``"fixed_wheel"``
-            (default): passive fixed-direction wheels, cylinders on unactuated hinges
-            ``wmm_caster_<corner>_roll`` about the base's +y axis, as on common skid-steer
-            style platforms. They roll freely forward/backward but resist lateral slip with
-            friction ``caster_friction``, so yawing the base needs their lateral scrub. With
-            spheres the arm's push (reaction −x about 0.45 m to the base's right, i.e. a
-            yaw moment) pivots the base about the blocked right wheel at ~20°/s while the
-            left wheel keeps tracking its angle, link 7 swings off the box and a PD robot no
-            longer presses a 20 kg box. The rolling hinges are passive: they are not among
-            the 9 commanded joints, and their floor contacts (like the drive wheels') do not
-            enter ``tau_ext``.
+            ``CASTER_KINDS``). ``"sphere"`` (default): frictionless spheres (condim 1),
+            ideal swivel casters as on most differential-drive bases: the base's yaw is then
+            held by its drive wheels alone (at most ``2 τ_wheel b / r`` = 40 Nm), and a
+            RABIC base whose wheel references split under the contact's yaw moment
+            (``τR,L = (r/2) F ± (r/2b) Mz``) simply turns a little (0.02 rad in B.3).
+            ``"fixed_wheel"``: passive fixed-direction wheels, cylinders on unactuated hinges
+            ``wmm_caster_<corner>_roll`` about the base's +y axis, that roll forward but
+            resist lateral slip with friction ``caster_friction``, so yawing the base needs
+            their lateral scrub (the first scene's choice, against a base-driven push that
+            yawed the base off the box). With them the base cannot follow the wheel
+            references' split: the two wheel controllers push against each other at their
+            ±8 Nm limits for seconds after every contact (measured in B.1–B.3: 2400–3700
+            steps per wheel) and PD's A.3 push stops being limited by the base, which pins
+            the box harder (last-1-s force 44 % instead of 90 % of the first second's, the
+            box pushed 0.16 instead of 0.12 m). The rolling hinges are passive: they are not
+            among the 9 commanded joints, and their floor contacts (like the drive wheels')
+            do not enter ``tau_ext``.
         caster_radius_m: caster sphere / passive wheel radius [m].
         caster_width_m: passive wheel width [m] (``"fixed_wheel"`` only).
         caster_mass_kg: passive wheel mass [kg] (``"fixed_wheel"`` only).
         caster_friction: passive wheel–floor sliding friction (``"fixed_wheel"`` only;
             resists lateral slip).
-        caster_x_m: caster x offsets (±) [m]. 0.35 m (base 0.8 m long) rather than 0.25 m:
-            the arm's push (~300 N at ~0.8 m height) tips the base back onto its rear
-            casters and unloads the drive wheels by ``F h / caster_x_m``; with 0.25 m they
-            slip and PD shoves the 20 kg box only 8 mm (A.3 needs > 10 mm).
+        caster_x_m: caster x offsets (±) [m]: 0.35 m, near the ends of the 0.8 m base, so
+            a push on the arm (up to ~300 N at ~0.8 m height) cannot tip the base onto two
+            casters and unload the drive wheels (by ``F h / caster_x_m``).
         caster_y_m: caster y offsets (±) [m]: four casters at the base corners
             ``(±caster_x_m, ±caster_y_m)``; 0 gives the two centre-line casters
             ``(±caster_x_m, 0)``. Two casters and two wheels make a diamond support whose
@@ -292,7 +350,8 @@ class WMMSceneParams:
             high, 0.45 m to the side) lifts the loaded wheel and a caster, the unloaded wheel
             spins and the base yaws away. Four corner casters (as on common two-wheel
             differential-drive platforms) make the support the base rectangle.
-        arm_yaw_rad: yaw of FR3 link0 on the base [rad].
+        arm_yaw_rad: yaw of FR3 link0 on the base [rad]: −π/2 makes the paper's pose reach
+            forward at θ1 = 0 and sweep out to the left (see above).
         table_xy_m: table centre [m].
         table_size_m: table (x, y) footprint and top thickness [m].
         table_top_z_m: height of the table top [m].
@@ -302,12 +361,17 @@ class WMMSceneParams:
         red_box_xy_m: red box centre (x, y) [m]; it rests on the yellow box.
         red_box_size_m: red box full size [m].
         red_box_mass_kg: red box mass [kg] (paper: 2.5, 5 or 20).
-        red_box_friction: red box friction, given geom priority so it wins.
-        red_box_solref: MuJoCo ``solref`` (time constant [s], damping ratio) of the red box's
-            contacts (it has geom priority, so it sets the robot–box and box–support
-            contacts): a padded box. MuJoCo's default 0.02 s gives a 465 N impact spike on
-            the 20 kg box, twice the force the stalled robot then keeps pressing with; 0.1 s
-            spreads the impact over ~0.1 s (peak ~250 N).
+        red_box_friction: friction of the red box on the yellow box (the paper's 0.9),
+            through an explicit contact pair.
+        robot_box_friction: friction of the robot's links on the red box (0.5, the FR3
+            model's link friction; see above for 0.9), and of the box on anything but the
+            yellow box.
+        red_box_solref: MuJoCo ``solref`` (time constant [s], damping ratio) of all the red
+            box's contacts (it has geom priority; the pair on the yellow box copies it).
+            0.02 s, MuJoCo's default, is a stiff box (the paper's "stiff object"): the
+            impact peaks at ~200 N on the 20 kg box under either controller, 75–125 N on the
+            light ones. 0.05 and 0.1 s (a padded box) lower and widen it (B.3: 104 and 58 N);
+            the force after it does not change (it is set by the arm's impedance).
         caster_solref: MuJoCo ``solref`` of the caster–floor contacts. The default 0.1 s
             (vs MuJoCo's 0.02 s) makes the casters sprung too; with the wheel suspension the
             drive wheels carry ~73 % of the weight at rest (736 of ~1010 N) and keep
@@ -329,7 +393,7 @@ class WMMSceneParams:
     wheel_preload_N: float = 350.0
     wheel_travel_m: float = 0.02
     wheel_spring_damping_Ns_per_m: float = 1500.0
-    caster_kind: str = "fixed_wheel"
+    caster_kind: str = "sphere"
     caster_radius_m: float = 0.03
     caster_width_m: float = 0.03
     caster_mass_kg: float = 0.3
@@ -337,18 +401,19 @@ class WMMSceneParams:
     caster_x_m: float = 0.35
     caster_y_m: float = 0.20
     caster_solref: _Vec2 = (0.1, 1.0)
-    arm_yaw_rad: float = math.pi
-    table_xy_m: _Vec2 = (0.65, -0.60)
-    table_size_m: _Vec3 = (0.90, 0.50, 0.04)
+    arm_yaw_rad: float = -math.pi / 2
+    table_xy_m: _Vec2 = (0.90, 0.70)
+    table_size_m: _Vec3 = (1.20, 0.80, 0.04)
     table_top_z_m: float = 0.45
-    yellow_box_xy_m: _Vec2 = (0.65, -0.45)
-    yellow_box_size_m: _Vec3 = (0.60, 0.40, 0.168)
+    yellow_box_xy_m: _Vec2 = (0.90, 0.63)
+    yellow_box_size_m: _Vec3 = (0.80, 0.54, 0.17)
     yellow_box_mass_kg: float = 25.0
-    red_box_xy_m: _Vec2 = (0.72, -0.40)
-    red_box_size_m: _Vec3 = (0.30, 0.20, 0.16)
+    red_box_xy_m: _Vec2 = (0.90, 0.54)
+    red_box_size_m: _Vec3 = (0.60, 0.36, 0.30)
     red_box_mass_kg: float = 2.5
     red_box_friction: float = 0.9
-    red_box_solref: _Vec2 = (0.1, 1.0)
+    robot_box_friction: float = 0.5
+    red_box_solref: _Vec2 = (0.02, 1.0)
 
     def __post_init__(self) -> None:
         for name in (
@@ -389,7 +454,7 @@ class WMMSceneParams:
         _check_finite("arm_yaw_rad", (self.arm_yaw_rad,))
         if self.caster_kind not in CASTER_KINDS:
             raise ParameterError("caster_kind", f"got {self.caster_kind!r}", f"one of {CASTER_KINDS}")
-        for name in ("wheel_friction", "red_box_friction", "caster_friction"):
+        for name in ("wheel_friction", "red_box_friction", "robot_box_friction", "caster_friction"):
             mu = getattr(self, name)
             if not (math.isfinite(mu) and 0.0 <= mu <= 5.0):
                 raise ParameterError(name, f"got {mu!r}", "0 <= μ <= 5")
@@ -504,7 +569,19 @@ def wmm_scene_xml(params: WMMSceneParams | None = None, *, no_obstacle: bool | N
         f'<motor name="{a}" joint="{j}" gear="1" ctrllimited="false"/>'
         for j, a in zip(WHEEL_JOINTS, WHEEL_ACTUATORS, strict=True)
     )
-    parts.append(f"</worldbody><actuator>{wheel_act}{arm.actuators}</actuator></mujoco>")
+    parts.append("</worldbody>")
+    if not skip:
+        # the red box on the yellow box: the paper's friction 0.9 through an explicit pair
+        # (its automatic contact excluded); every other red-box contact, the robot's
+        # included, takes the red box geom's own friction (robot_box_friction, priority)
+        mu = p.red_box_friction
+        parts.append(
+            f'<contact><exclude body1="{OBSTACLE_BODY}" body2="yellow_box"/>'
+            f'<pair geom1="{OBSTACLE_BODY}_geom" geom2="{SUPPORT_GEOM}" condim="3" '
+            f'friction="{mu:.10g} {mu:.10g} 0.005 0.0001 0.0001" solref="{_f(p.red_box_solref)}"/>'
+            "</contact>"
+        )
+    parts.append(f"<actuator>{wheel_act}{arm.actuators}</actuator></mujoco>")
     return "".join(parts)
 
 
@@ -571,7 +648,7 @@ def _table_xml(p: WMMSceneParams) -> str:
         f'diaginertia="{_f(_box_inertia(p.red_box_mass_kg, p.red_box_size_m))}"/>'
         f'<geom name="{OBSTACLE_BODY}_geom" class="env" type="box" '
         f'size="{_f(tuple(s / 2 for s in p.red_box_size_m))}" '
-        f'friction="{p.red_box_friction:.10g} 0.005 0.0001" priority="1" '
+        f'friction="{p.robot_box_friction:.10g} 0.005 0.0001" priority="1" '
         f'solref="{_f(p.red_box_solref)}" rgba="0.85 0.1 0.1 1"/></body>'
     )
     return "".join(parts)

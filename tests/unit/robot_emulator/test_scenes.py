@@ -94,7 +94,7 @@ def test_fr3_obstacle_is_hit_while_joint1_sweeps_negative() -> None:
             hit_at = th1
             break
     assert hit_at is not None
-    assert -0.45 <= hit_at <= -0.35
+    assert -0.35 <= hit_at <= -0.25
 
 
 def test_wmm_wheels_and_casters() -> None:
@@ -102,69 +102,79 @@ def test_wmm_wheels_and_casters() -> None:
     for name in ("wheel_right", "wheel_left"):
         j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
         np.testing.assert_allclose(m.jnt_axis[j], [0, 1, 0])
-    for name in (
-        "wmm_caster_front_right",
-        "wmm_caster_front_left",
-        "wmm_caster_rear_right",
-        "wmm_caster_rear_left",
-    ):
-        # default: passive fixed-direction wheels rolling about the base's +y axis
-        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
-        assert g >= 0
-        assert m.geom_condim[g] == 3
-        assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER
-        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name + "_roll")
-        assert m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
-        np.testing.assert_allclose(m.jnt_axis[j], [0, 1, 0])
-        assert m.geom_bodyid[g] == m.jnt_bodyid[j]
-        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-        assert m.geom_priority[g] > m.geom_priority[floor]  # its friction wins
-    assert m.nu == 9  # the passive hinges have no actuator
-    ms = mujoco.MjModel.from_xml_string(wmm_scene_xml(WMMSceneParams(caster_kind="sphere")))
-    g = mujoco.mj_name2id(ms, mujoco.mjtObj.mjOBJ_GEOM, "wmm_caster_front_right")
-    assert ms.geom_condim[g] == 1
-    assert ms.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
-    assert ms.njnt == m.njnt - 4
+    corners = ("front_right", "front_left", "rear_right", "rear_left")
+    for tag in corners:
+        # default: frictionless swivel casters (spheres) at the four corners
+        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"wmm_caster_{tag}")
+        assert m.geom_condim[g] == 1
+        assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"wmm_caster_{tag}_roll") == -1
+    assert m.nu == 9
+    mf = mujoco.MjModel.from_xml_string(wmm_scene_xml(WMMSceneParams(caster_kind="fixed_wheel")))
+    floor = mujoco.mj_name2id(mf, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    for tag in corners:
+        # the option: passive fixed-direction wheels rolling about the base's +y axis
+        g = mujoco.mj_name2id(mf, mujoco.mjtObj.mjOBJ_GEOM, f"wmm_caster_{tag}")
+        assert mf.geom_condim[g] == 3
+        assert mf.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER
+        j = mujoco.mj_name2id(mf, mujoco.mjtObj.mjOBJ_JOINT, f"wmm_caster_{tag}_roll")
+        assert mf.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
+        np.testing.assert_allclose(mf.jnt_axis[j], [0, 1, 0])
+        assert mf.geom_bodyid[g] == mf.jnt_bodyid[j]
+        assert mf.geom_priority[g] > mf.geom_priority[floor]  # its friction wins
+    assert mf.nu == 9  # the passive hinges have no actuator
+    assert m.njnt == mf.njnt - 4
     red = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "obstacle_geom")
-    assert m.geom_friction[red][0] == pytest.approx(0.9)
+    support = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "support")
+    # the robot meets the box with robot_box_friction (priority); the box meets the yellow
+    # box with the paper's 0.9 through an explicit pair (their automatic contact excluded)
+    assert m.geom_friction[red][0] == pytest.approx(0.5)
     assert m.geom_priority[red] > 0
+    assert m.npair == 1 and m.nexclude == 1
+    assert {int(m.pair_geom1[0]), int(m.pair_geom2[0])} == {red, support}
+    assert m.pair_friction[0][0] == pytest.approx(0.9)
+    np.testing.assert_allclose(m.pair_solref[0], m.geom_solref[red])
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
     link0 = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "fr3_link0")
     np.testing.assert_allclose(d.xpos[link0], [0, 0, 0.40], atol=1e-12)
-    np.testing.assert_allclose(d.xmat[link0].reshape(3, 3)[:, 0], [-1, 0, 0], atol=1e-12)
+    # link0 yawed by −π/2: its x axis points to the base's right
+    np.testing.assert_allclose(d.xmat[link0].reshape(3, 3)[:, 0], [0, -1, 0], atol=1e-12)
     red_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "obstacle")
-    np.testing.assert_allclose(d.xpos[red_body][2], 0.45 + 0.168 + 0.08, atol=1e-9)
+    np.testing.assert_allclose(d.xpos[red_body][2], 0.45 + 0.17 + 0.15, atol=1e-9)
     m2 = mujoco.MjModel.from_xml_string(wmm_scene_xml(WMMSceneParams(caster_y_m=0.0)))
     for name in ("wmm_caster_front", "wmm_caster_rear"):
         assert mujoco.mj_name2id(m2, mujoco.mjtObj.mjOBJ_GEOM, name) >= 0
-        assert mujoco.mj_name2id(m2, mujoco.mjtObj.mjOBJ_JOINT, name + "_roll") >= 0
 
 
-def test_wmm_trajectory_hits_red_box_with_link7_near_1p15s() -> None:
+def _paper_wmm_pose(m: mujoco.MjModel, d: mujoco.MjData, p: WMMSceneParams, t: float) -> None:
+    """The robot exactly on the paper's desired trajectory at time t (no slip)."""
+    arm = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "fr3_joint1")]
+    wheel = 8 * math.sin(0.2 * math.pi * t / 2.5)
+    d.qpos[:3] = (p.wheel_radius_m * wheel, 0.0, p.wheel_radius_m)
+    d.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
+    d.qpos[arm : arm + 7] = [1.2 * math.sin(0.3 * math.pi * t / 2.5), 0, 1.7, -2.35, 0, 2.35, 0.23]
+    mujoco.mj_forward(m, d)
+
+
+def test_wmm_sweep_strikes_the_box_beside_the_path_on_a_face_along_it() -> None:
+    """On the desired trajectory the wrist (link 6/7) meets the red box's inner face first,
+    at t ≈ 1.23 s; the box stands beside the base's path, its struck face parallel to it."""
     p = WMMSceneParams()
     m = mujoco.MjModel.from_xml_string(wmm_scene_xml(p))
     d = mujoco.MjData(m)
-    arm = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "fr3_joint1")]
-    for t in np.arange(0.8, 1.6, 0.002):
-        wheel = 8 * math.sin(0.2 * math.pi * t / 2.5)
-        d.qpos[:3] = (p.wheel_radius_m * wheel, 0.0, p.wheel_radius_m)
-        d.qpos[arm : arm + 7] = [
-            1.2 * math.sin(0.3 * math.pi * t / 2.5),
-            0,
-            1.7,
-            -2.35,
-            0,
-            2.35,
-            0.23,
-        ]
-        mujoco.mj_forward(m, d)
+    for t in np.arange(0.8, 4.2, 0.002):
+        _paper_wmm_pose(m, d, p, float(t))
         other = _robot_obstacle_contact(m, d)
         if other is not None:
-            assert other.startswith("fr3_link7")
-            assert 1.05 <= t <= 1.25
-            return
-    pytest.fail("no contact with the red box")
+            assert other.startswith(("fr3_link6", "fr3_link7")), (t, other)
+            assert 1.15 <= t <= 1.30
+            break
+    else:
+        pytest.fail("no contact with the red box")
+    inner_face_y = p.red_box_xy_m[1] - p.red_box_size_m[1] / 2
+    assert inner_face_y > p.base_size_m[1] / 2 + 0.1  # beside the base's path
+    assert p.red_box_size_m[2] / 2 + p.red_box_center_m[2] > 0.905  # top above the wrist
 
 
 def _wheel_floor_normal_N(m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, float]:

@@ -24,8 +24,14 @@ def free_wmm() -> WMMEmulator:
 
 @pytest.fixture(scope="module")
 def free_wmm_spheres() -> WMMEmulator:
-    """Frictionless sphere casters: the base turns in place with a few Nm."""
+    """Frictionless sphere casters (the default): the base turns in place with a few Nm."""
     return WMMEmulator(WMMSceneParams(caster_kind="sphere"), no_obstacle=True)
+
+
+@pytest.fixture(scope="module")
+def free_wmm_fixed() -> WMMEmulator:
+    """Passive fixed-direction caster wheels (the option): they resist yaw."""
+    return WMMEmulator(WMMSceneParams(caster_kind="fixed_wheel"), no_obstacle=True)
 
 
 def test_meta_and_joint_order() -> None:
@@ -88,7 +94,7 @@ def test_equal_wheel_angles_drive_straight(free_wmm: WMMEmulator) -> None:
     assert st.contact_force_N == 0.0
 
 
-def test_right_wheel_forward_turns_left(free_wmm_spheres: WMMEmulator, free_wmm: WMMEmulator) -> None:
+def test_right_wheel_forward_turns_left(free_wmm_spheres: WMMEmulator, free_wmm_fixed: WMMEmulator) -> None:
     free_wmm_spheres.reset()
     tau = np.zeros(9)
     # the drive wheels carry most of the weight (sprung casters): turning in place must
@@ -99,12 +105,12 @@ def test_right_wheel_forward_turns_left(free_wmm_spheres: WMMEmulator, free_wmm:
     obs = free_wmm_spheres.scene_observation()
     assert obs["base_yaw_rad"] > 0.05
     assert abs(obs["base_pos_m"][0]) < 0.02
-    # the default passive fixed-direction caster wheels resist yaw (they must scrub
+    # the optional passive fixed-direction caster wheels resist yaw (they must scrub
     # sideways): the same torques barely turn the base
-    free_wmm.reset()
+    free_wmm_fixed.reset()
     for _ in range(500):
-        free_wmm.step(tau)
-    obs_fixed = free_wmm.scene_observation()
+        free_wmm_fixed.step(tau)
+    obs_fixed = free_wmm_fixed.scene_observation()
     assert 0.0 <= obs_fixed["base_yaw_rad"] < 0.1 * obs["base_yaw_rad"]
     assert abs(obs_fixed["base_pos_m"][0]) < 0.02
 
@@ -120,10 +126,11 @@ def test_reset_moves_the_base_with_its_wheels(free_wmm: WMMEmulator) -> None:
 
 
 def _drive_into_table(
-    table_xy: tuple[float, float], table_size: tuple[float, float, float]
+    table_xy: tuple[float, float], table_size: tuple[float, float, float], caster_kind: str = "sphere"
 ) -> list[RobotState]:
     """Drive straight ahead with 8 Nm per wheel; the states while touching the table."""
     scene = WMMSceneParams(
+        caster_kind=caster_kind,
         table_xy_m=table_xy,
         table_size_m=table_size,
         yellow_box_xy_m=FAR_XY_m,
@@ -160,7 +167,7 @@ def test_wheel_tau_ext_positive_when_base_pushes_obstacle() -> None:
 
 
 def test_wheel_tau_ext_yaw_sign_with_obstacle_on_the_right() -> None:
-    contact = _drive_into_table((0.7, -0.35), (0.5, 0.3, 0.04))
+    contact = _drive_into_table((0.7, -0.35), (0.5, 0.3, 0.04), caster_kind="fixed_wheel")
     assert len(contact) > 50
     # stalled (the fixed caster wheels keep the base from yawing away; the first contact
     # samples are the impact transient on the 0.8 m base's corner)
@@ -222,7 +229,7 @@ def test_brake_stops_the_robot(free_wmm: WMMEmulator) -> None:
 
 
 def test_passive_caster_wheels_are_not_commanded() -> None:
-    be = WMMEmulator(WMMSceneParams(no_obstacle=True))
+    be = WMMEmulator(WMMSceneParams(no_obstacle=True, caster_kind="fixed_wheel"))
     m = be.model
     assert be.meta.joint_names[:2] == ("wheel_right", "wheel_left")
     assert len(be.meta.joint_names) == 9 and m.nu == 9
