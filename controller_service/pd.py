@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from controller_service.limits import TorqueLimiter
+from controller_service.limits import limiter_for
 from controller_service.params import PDParams
 from controller_service.trajectories import SineTrajectory
 
@@ -30,7 +30,7 @@ class PDController:
         self.trajectory = trajectory
         self._traj = trajectory.evaluator()
         self.tau = np.zeros(n)
-        self.limiter = TorqueLimiter(params.limits, dt_s, last_Nm=self.tau)
+        self.limiter = limiter_for(params.limits, dt_s, last_Nm=self.tau)
         self._kp = np.asarray(params.kp, dtype=np.float64)
         self._kd = np.asarray(params.kd, dtype=np.float64)
         self.theta_d = self._traj.q

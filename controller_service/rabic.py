@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller_service.impedance import ReferenceModel
-from controller_service.limits import TorqueLimiter
+from controller_service.limits import limiter_for
 from controller_service.params import RabicParams
 from controller_service.trajectories import SineTrajectory
 
@@ -98,7 +98,7 @@ class RabicController:
         self._rows = rows = np.zeros((lay.n_rows, n))
         self._traj = trajectory.evaluator(out=rows[lay.DESIRED])
         self.reference = ReferenceModel(params.impedance, ref=rows[lay.REFERENCE])
-        self.limiter = TorqueLimiter(params.limits, dt_s, last_Nm=rows[lay.TAU])
+        self.limiter = limiter_for(params.limits, dt_s, last_Nm=rows[lay.TAU])
         self._gains(params, dt_s)
         # named views of the rows
         self.theta_d = self._traj.q

@@ -22,7 +22,6 @@ import time
 import viser
 import zenoh
 
-from controller_service.node import control_request
 from dashboard.config import TIME_WINDOWS_S, DashboardConfig
 from dashboard.feed import Discovery, RobotFeed
 from dashboard.html import note_html, status_html
@@ -30,6 +29,7 @@ from dashboard.panels import BannerSet, ControlPanel, HealthPanel, RobotPanels, 
 from dashboard.scene3d import SceneUnavailable, scene_for_meta
 from dashboard.status import LIVE, LinkState, link_state
 from dashboard.view3d import SceneView
+from rabic_contract.client import control_request
 from rabic_contract.proc import run_until_signal
 from rabic_contract.ratelog import RateLimitedLog
 from rabic_contract.robot import RobotMeta

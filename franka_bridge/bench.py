@@ -234,8 +234,8 @@ def run_inproc(ip: str, seconds: float, deadline_us: float, miss_limit: int) -> 
     from rabic_contract.zenoh_config import open_session
     from rabic_scenarios.catalog import scenario_for
     from rabic_scenarios.factories import build_controllers
-    from robot_emulator.endpoint import RobotEndpoint
-    from robot_emulator.lease import CommandLease
+    from robot_runtime.endpoint import RobotEndpoint
+    from robot_runtime.lease import CommandLease
 
     hub = f"tcp/127.0.0.1:{_free_port()}"
     cfg = BridgeConfig(

@@ -6,7 +6,7 @@ Per cycle (state ``k`` is read from libfranka at ``t_read``):
 2. wait for the command answering it - never past ``t_read + deadline`` (the wait is an
    event with that timeout, so the cycle is never blocked longer). In time: it is the
    torque. Late or missing: the last torque is held and a miss counted (the emulator's
-   statistics, :class:`~robot_emulator.deadline.DeadlineMonitor`); ``miss_limit``
+   statistics, :class:`~robot_runtime.deadline.DeadlineMonitor`); ``miss_limit``
    consecutive misses begin the safe stop (damping, then ``motion_finished``) and the
    reflex ``communication_constraints_violation``, held until ``recover``;
 3. shape the torque (finite, 87 / 12 Nm, 1000 Nm/s; :class:`~franka_bridge.shaping.TorqueShaper`)
@@ -41,8 +41,8 @@ from rabic_contract.errors import RabicError
 from rabic_contract.messages import REFLEX_COMMUNICATION, REFLEX_ESTOP, HealthMsg
 from rabic_contract.robot import MODE_ESTOP, MODE_IDLE, MODE_MOVE, MODE_REFLEX, RobotMeta, RobotState
 from rabic_contract.rt import lock_memory, make_thread_realtime
-from robot_emulator.endpoint import RobotEndpoint
-from robot_emulator.loop import lower_timer_slack
+from robot_runtime.endpoint import RobotEndpoint
+from robot_runtime.loop import lower_timer_slack
 
 log = logging.getLogger("rabic.bridge")
 

@@ -30,6 +30,7 @@ from franka_bridge.config import (
     TAU_EXT_ZERO,
     BridgeConfig,
 )
+from rabic_contract import fr3 as fr3_model
 from rabic_contract.errors import RabicError, RobotUnavailable
 from rabic_contract.robot import RobotMeta, RobotState, model_hash
 
@@ -90,8 +91,6 @@ def import_pylibfranka() -> Any:
 def fr3_meta(robot_id: str, scene: str) -> RobotMeta:
     """The FR3's ``meta``: model ``fr3`` (the controller picks the FR3 trajectories and
     parameters), the current FR3 limits, 1 kHz, gravity compensated by the robot."""
-    from robot_emulator import fr3_model
-
     n = fr3_model.N_JOINTS
     rate = (float(fr3_model.TAU_RATE_MAX_Nm_per_s),) * n
     desc = repr(

@@ -10,8 +10,8 @@ from franka_bridge.franka_backend import FrankaRobot
 from franka_bridge.record import CycleRecord
 from rabic_contract.proc import run_until_signal
 from rabic_contract.zenoh_config import open_session
-from robot_emulator.endpoint import RobotEndpoint
-from robot_emulator.lease import CommandLease
+from robot_runtime.endpoint import RobotEndpoint
+from robot_runtime.lease import CommandLease
 
 log = logging.getLogger("rabic.bridge")
 

@@ -3,7 +3,7 @@
 The FR3 refuses torques beyond 87 / 12 Nm and torque rates beyond 1000 Nm/s (it stops
 with a reflex), and libfranka raises on NaN. The bridge therefore shapes every torque it
 writes - the controller's, the held one, the safe-stop damping - with the same limiter
-as the emulator (:class:`robot_emulator.torque_limits.TorqueLimiter`), relative to the
+as the emulator (:class:`rabic_contract.limits.TorqueLimiter`), relative to the
 torque it sent last. A new motion starts from zero, as the robot does.
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from robot_emulator.torque_limits import TorqueLimiter
+from rabic_contract.limits import TorqueLimiter
 
 FloatArray = NDArray[np.float64]
 
@@ -54,7 +54,7 @@ class TorqueShaper:
     @property
     def last_Nm(self) -> FloatArray:
         """The torque sent last [Nm], shape (dof,) (read-only view; zero after :meth:`reset`)."""
-        view = self._limiter.applied_Nm.view()
+        view = self._limiter.last_Nm.view()
         view.flags.writeable = False
         return view
 
@@ -79,7 +79,8 @@ class TorqueShaper:
                 ok = False
         if not ok:
             self.guarded += 1
-            np.copyto(self._hold, self._limiter.applied_Nm)
+            np.copyto(self._hold, self._limiter.last_Nm)
             src = self._hold
-        self.limited = self._limiter.apply(src, self.out)
+        self._limiter.limit(src, self.out)
+        self.limited = self._limiter.any_limited
         return self.out

@@ -15,7 +15,7 @@ Phases::
 - HALTED: safe stop held (reflex / e-stop); nothing runs until ``recover``.
 - DONE: stopped for shutdown; the loop exits.
 
-The caller owns the deadline statistics (:class:`robot_emulator.deadline.DeadlineMonitor`)
+The caller owns the deadline statistics (:class:`robot_runtime.deadline.DeadlineMonitor`)
 and decides when to stop; this class only turns a phase and a joint velocity into an
 :class:`Action` and the torque to send (before shaping).
 """

@@ -15,9 +15,9 @@ from rabic_contract.zenoh_config import ZenohOptions, open_session
 from rabic_scenarios.catalog import initial_state, scenario_for
 from rabic_scenarios.factories import make_backend
 from rabic_scenarios.runlog import SCENE_DECIMATION
-from robot_emulator.endpoint import RobotEndpoint
-from robot_emulator.lease import CommandLease
-from robot_emulator.loop import LoopConfig, RobotLoop
+from robot_runtime.endpoint import RobotEndpoint
+from robot_runtime.lease import CommandLease
+from robot_runtime.loop import LoopConfig, RobotLoop
 
 log = logging.getLogger("rabic.emulator")
 

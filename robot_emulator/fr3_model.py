@@ -19,11 +19,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rabic_contract.errors import ParameterError
+from rabic_contract.fr3 import JOINT_NAMES as JOINT_NAMES
+from rabic_contract.fr3 import N_JOINTS as N_JOINTS
+from rabic_contract.fr3 import (  # the joint interface, shared with the FR3 bridge: re-exported
+    DQ_MAX_rad_per_s as DQ_MAX_rad_per_s,
+)
+from rabic_contract.fr3 import Q_MAX_rad as Q_MAX_rad
+from rabic_contract.fr3 import Q_MIN_rad as Q_MIN_rad
+from rabic_contract.fr3 import TAU_MAX_Nm as TAU_MAX_Nm
+from rabic_contract.fr3 import TAU_RATE_MAX_Nm_per_s as TAU_RATE_MAX_Nm_per_s
 
 FloatArray = NDArray[np.float64]
 
-N_JOINTS = 7
-JOINT_NAMES: tuple[str, ...] = tuple(f"fr3_joint{i}" for i in range(1, 8))
 BODY_NAMES: tuple[str, ...] = tuple(f"fr3_link{i}" for i in range(8))
 ACTUATOR_NAMES: tuple[str, ...] = tuple(f"fr3_motor{i}" for i in range(1, 8))
 EE_SITE = "ee"
@@ -41,13 +48,6 @@ DH_ALPHA_rad: tuple[float, ...] = (
     math.pi / 2,
 )
 FLANGE_D_m = 0.107
-
-# Current FR3 limits (Franka documentation).
-Q_MAX_rad: tuple[float, ...] = (2.9007, 1.8361, 2.9007, -0.1169, 2.8763, 4.6216, 3.0508)
-Q_MIN_rad: tuple[float, ...] = (-2.9007, -1.8361, -2.9007, -3.0770, -2.8763, 0.4398, -3.0508)
-DQ_MAX_rad_per_s: tuple[float, ...] = (2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26)
-TAU_MAX_Nm: tuple[float, ...] = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
-TAU_RATE_MAX_Nm_per_s = 1000.0
 
 # Identified joint parameters (torque control, published values).
 ARMATURE_kgm2: tuple[float, ...] = (0.195, 0.195, 0.195, 0.195, 0.074, 0.074, 0.074)

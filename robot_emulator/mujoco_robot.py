@@ -29,10 +29,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rabic_contract.errors import ParameterError
+from rabic_contract.limits import TorqueLimiter
 from rabic_contract.robot import RobotMeta, RobotState, model_hash
 from robot_emulator.contact import ContactForces
 from robot_emulator.scenes import FLOOR_GEOM, OBSTACLE_BODY
-from robot_emulator.torque_limits import TorqueLimiter
 
 FloatArray = NDArray[np.float64]
 
@@ -199,7 +199,7 @@ class MujocoRobot:
             np.array(spec.tau_max_Nm),
             np.array(spec.tau_rate_max_Nm_per_s),
             dt,
-            applied_Nm=self._state.tau_cmd_Nm,
+            last_Nm=self._state.tau_cmd_Nm,
         )
         self._alpha = 1.0 - math.exp(-2.0 * math.pi * spec.tau_ext_cutoff_Hz * dt)
         self._decay = 1.0 - self._alpha
@@ -356,7 +356,8 @@ class MujocoRobot:
             ParameterError: (a ``ValueError``) on a wrong shape or non-finite entries;
                 nothing is changed then.
         """
-        limited = self._limiter.check_and_apply(tau_Nm, self._tau_cmd)
+        self._limiter.check_and_limit(tau_Nm)  # into self._tau_cmd, its last_Nm
+        limited = self._limiter.any_limited
         self._advance(self._grav_mask if self._any_grav else None)
         self._state.tick += 1
         self._fill_state(limited)
@@ -383,7 +384,7 @@ class MujocoRobot:
         np.negative(self._tau_cmd, out=self._tau_cmd)
         tau_max = self._limiter.tau_max_Nm
         np.clip(self._tau_cmd, -tau_max, tau_max, out=self._tau_cmd)
-        self._limiter.set_applied(self._tau_cmd)
+        self._limiter.set_last(self._tau_cmd)
         self._advance(self._brake_grav_mask())
         self._state.tick += 1
         self._fill_state(limited=False)

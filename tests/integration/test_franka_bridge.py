@@ -29,7 +29,6 @@ import numpy as np
 import pytest
 import zenoh
 
-from controller_service.node import control_request, fetch_meta
 from controller_service.params import RabicParams, load_shipped
 from controller_service.trajectories import paper_fr3_trajectory
 from franka_bridge.bridge import FrankaBridge
@@ -38,13 +37,14 @@ from franka_bridge.franka_backend import RobotFault, fr3_meta
 from franka_bridge.record import ACTION_CODES, OUTCOME_HIT, OUTCOME_MISS, PHASE_CODES
 from franka_bridge.sim import SCENARIO_D_Q0_rad, random_loopback_addresses
 from franka_bridge.supervisor import Action, Phase
+from rabic_contract.client import control_request, fetch_meta
 from rabic_contract.codec import CommandEncoder, decode_health, decode_state
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import REFLEX_COMMUNICATION, HealthMsg, StateMsg
 from rabic_contract.robot import RobotState
 from rabic_contract.zenoh_config import ZenohOptions, open_session
-from robot_emulator.endpoint import RobotEndpoint
-from robot_emulator.lease import CommandLease
+from robot_runtime.endpoint import RobotEndpoint
+from robot_runtime.lease import CommandLease
 from tests.integration.conftest import Collector, Proc, wait_for
 
 pylibfranka = pytest.importorskip("pylibfranka", reason="the bridge needs pylibfranka (test extra)")

@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from controller_service.node import control_request
+from rabic_contract.client import control_request
 from rabic_contract.codec import CommandEncoder, decode_control, decode_health, encode_control
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import VERB_CLAIM, VERB_ESTOP, VERB_SWITCH_CONTROLLER, ControlMsg, HealthMsg

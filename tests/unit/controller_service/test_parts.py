@@ -8,7 +8,7 @@ import sys
 import numpy as np
 
 from controller_service.impedance import ReferenceModel
-from controller_service.limits import TorqueLimiter
+from controller_service.limits import limiter_for
 from controller_service.params import ImpedanceParams, LimitParams
 from controller_service.trajectories import paper_fr3_trajectory, paper_wmm_trajectory
 
@@ -39,16 +39,16 @@ def test_reference_yields_to_external_torque() -> None:
 
 
 def test_limiter_saturation_and_rate() -> None:
-    lim = TorqueLimiter(LimitParams(dof=2, tau_max_Nm=(5.0, 2.0), tau_rate_max_Nm_per_s=1000.0), DT)
+    lim = limiter_for(LimitParams(dof=2, tau_max_Nm=(5.0, 2.0), tau_rate_max_Nm_per_s=1000.0), DT)
     lim.reset(np.array([0.0, 1.9]))
-    out = lim.apply(np.array([3.0, 9.0]))
+    out = lim.limit(np.array([3.0, 9.0]))
     np.testing.assert_allclose(out, [1.0, 2.0])
     assert lim.limited.tolist() == [True, True]
-    out = lim.apply(np.array([1.5, 2.0]))
+    out = lim.limit(np.array([1.5, 2.0]))
     np.testing.assert_allclose(out, [1.5, 2.0])
     assert not lim.any_limited
-    free = TorqueLimiter(LimitParams(dof=1, tau_max_Nm=(5.0,)), DT)
-    assert free.apply(np.array([-7.0]))[0] == -5.0 and free.any_limited
+    free = limiter_for(LimitParams(dof=1, tau_max_Nm=(5.0,)), DT)
+    assert free.limit(np.array([-7.0]))[0] == -5.0 and free.any_limited
 
 
 def test_trajectory_derivatives_by_finite_differences() -> None:
@@ -128,7 +128,7 @@ def test_reference_with_non_unit_inertia_and_desired_torque() -> None:
 
 def test_limiter_limit_leaves_its_input_and_writes_last() -> None:
     last = np.zeros(2)
-    lim = TorqueLimiter(
+    lim = limiter_for(
         LimitParams(dof=2, tau_max_Nm=(5.0, 2.0), tau_rate_max_Nm_per_s=1000.0), DT, last_Nm=last
     )
     tau = np.array([3.0, -0.5])
@@ -141,7 +141,7 @@ def test_limiter_limit_leaves_its_input_and_writes_last() -> None:
 
 def test_limiter_equals_the_textbook_clamp() -> None:
     params = LimitParams(dof=2, tau_max_Nm=(5.0, 2.0), tau_rate_max_Nm_per_s=1000.0)
-    lim = TorqueLimiter(params, DT)
+    lim = limiter_for(params, DT)
     rng = np.random.default_rng(5)
     tau_max, step = np.array([5.0, 2.0]), 1000.0 * DT
     for _ in range(500):

@@ -8,7 +8,7 @@ import pytest
 from franka_bridge.supervisor import Action, MotionSupervisor, Phase
 from rabic_contract.errors import ParameterError
 from rabic_contract.messages import REFLEX_COMMUNICATION
-from robot_emulator.deadline import DeadlineMonitor
+from robot_runtime.deadline import DeadlineMonitor
 
 D = np.array([10.0, 10.0, 10.0, 10.0, 4.0, 4.0, 2.0])
 MS = 1_000_000

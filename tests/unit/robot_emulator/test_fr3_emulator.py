@@ -10,8 +10,9 @@ import pytest
 
 from rabic_contract.errors import ParameterError
 from rabic_contract.robot import RobotBackend, RobotState, model_hash
-from robot_emulator import FR3Emulator, FR3SceneParams, fr3_model
-from robot_emulator.fr3 import FR3_SCENARIO_C_Q0_rad
+from robot_emulator import fr3_model
+from robot_emulator.fr3 import FR3_SCENARIO_C_Q0_rad, FR3Emulator
+from robot_emulator.scenes import FR3SceneParams
 
 PAPER_POSE = np.array([0, 0, 1.7, -2.35, 0, 2.35, 0.23])
 KP_C = np.array([31.2, 9.6, 9.6, 16.8, 16.8, 16.8, 1.15])

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from rabic_contract.robot import RobotState
-from robot_emulator import WMMEmulator, WMMSceneParams, fr3_model
-from robot_emulator.wmm import WHEEL_TAU_MAX_Nm, WMM_NOMINAL_Q_rad
+from robot_emulator import fr3_model
+from robot_emulator.scenes import WMMSceneParams
+from robot_emulator.wmm import WHEEL_TAU_MAX_Nm, WMM_NOMINAL_Q_rad, WMMEmulator
 
 # Obstacles for the wheel tests: only the table, moved in front of the base; the (welded)
 # yellow box and the red box on it are parked far away.

@@ -43,8 +43,8 @@ from rabic_contract.messages import (
     ControlMsg,
 )
 from rabic_contract.robot import RobotMeta, RobotState
-from robot_emulator.endpoint import RobotEndpoint
-from robot_emulator.lease import CommandLease
+from robot_runtime.endpoint import RobotEndpoint
+from robot_runtime.lease import CommandLease
 
 DOF = 7
 HOLDER = "ctl-holder"

@@ -43,8 +43,8 @@ from rabic_contract.messages import (
 )
 from rabic_contract.ratelog import RateLimitedLog
 from rabic_contract.robot import RobotMeta, RobotState
-from robot_emulator.deadline import DeadlineMonitor
-from robot_emulator.lease import CommandLease
+from robot_runtime.deadline import DeadlineMonitor
+from robot_runtime.lease import CommandLease
 
 log = logging.getLogger("rabic.robot")
 

@@ -33,7 +33,7 @@ from rabic_contract.robot import (
     RobotState,
 )
 from rabic_contract.rt import CpuLatencyRequest, lock_memory, make_process_realtime, pin_process
-from robot_emulator.endpoint import RobotEndpoint, Stopped
+from robot_runtime.endpoint import RobotEndpoint, Stopped
 
 log = logging.getLogger("rabic.robot")
 
