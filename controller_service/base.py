@@ -39,6 +39,14 @@ class Controller(Protocol):
         """θr of the last tick [rad] (θd for PD)."""
         ...
 
+    def signals(self) -> dict[str, FloatArray]:
+        """The live buffers of the controller's signals, by name (overwritten each tick: copy
+        to keep). Always ``theta_d`` [rad], ``e`` [rad] (the tracking error it acts on),
+        ``tau`` [N m] (its last limited command); RABIC also ``theta_r`` [rad], ``xi1``,
+        ``xi2``, ``z``, ``phi_hat`` (dof, n_terms) and ``psi_hat``. A controller without
+        an impedance reference has no ``theta_r`` (it tracks θd itself)."""
+        ...
+
     def reset(
         self,
         t_s: float,

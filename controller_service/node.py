@@ -15,7 +15,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import zenoh
@@ -41,8 +41,8 @@ from rabic_contract.messages import (
     TelemetryMsg,
 )
 from rabic_contract.ratelog import RateLimitedLog
-from rabic_contract.robot import MODE_ESTOP, MODE_MOVE, MODE_REFLEX, RobotMeta
-from rabic_contract.rt import CpuLatencyRequest, lock_memory, make_process_realtime, pin_process
+from rabic_contract.robot import MODE_ESTOP, MODE_MOVE, MODE_REFLEX, RobotMeta, RobotState
+from rabic_contract.rt import RealtimeConfig, RealtimeScope
 
 log = logging.getLogger("rabic.controller")
 
@@ -53,6 +53,21 @@ StateHook = Callable[[StateMsg, Controller], None]
 
 class LeaseRefused(RabicError, PermissionError):
     """Another controller holds the robot's command lease."""
+
+
+class NotConnected(RabicError, RuntimeError):
+    """A node method needs what an earlier step provides (``connect``, then ``use``)."""
+
+
+# telemetry field <- controller signal (Controller.signals()); absent signals are sent as None
+_TELEMETRY_OPTIONAL = {
+    "theta_r_rad": "theta_r",
+    "xi1": "xi1",
+    "xi2": "xi2",
+    "z": "z",
+    "phi_hat": "phi_hat",
+    "psi_hat": "psi_hat",
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,8 +83,7 @@ class ControllerNodeConfig:
         steps: exit after this many states (None: run until stopped).
         align_first: align the reference to the robot at the first state (a scenario run
             from θd(0) uses False, as the in-process runner does).
-        rt: SCHED_FIFO for the control thread and locked memory, where permitted.
-        rt_cpus: pin the control thread to these CPUs.
+        rt: the process's real-time settings (SCHED_FIFO, pinning, locked memory).
     """
 
     robot_id: str
@@ -79,8 +93,7 @@ class ControllerNodeConfig:
     meta_timeout_s: float = 10.0
     steps: int | None = None
     align_first: bool = True
-    rt: bool = False
-    rt_cpus: frozenset[int] = frozenset()
+    rt: RealtimeConfig = field(default_factory=RealtimeConfig)
 
 
 class ControllerNode:
@@ -125,11 +138,22 @@ class ControllerNode:
         self._cmd_pub: zenoh.Publisher | None = None
         self._tele_pub: zenoh.Publisher | None = None
         self._encoder: CommandEncoder | None = None
+        self._dof = 0
 
     @property
     def controller(self) -> Controller:
         """The active controller."""
         return self.controllers[self.active]
+
+    def _meta(self) -> RobotMeta:
+        """The robot's meta.
+
+        Raises:
+            NotConnected: :meth:`connect` has not been called.
+        """
+        if self.meta is None:
+            raise NotConnected("call connect() first: the robot's meta is not known yet")
+        return self.meta
 
     def connect(self) -> RobotMeta:
         """Fetch the robot's meta (schema checked by the decoder).
@@ -147,8 +171,7 @@ class ControllerNode:
         Raises:
             SchemaMismatch: a controller's dof differs from the robot's.
         """
-        meta = self.meta
-        assert meta is not None, "call connect() first"
+        meta = self._meta()
         if active not in controllers:
             raise ValueError(f"controller {active!r} not in {sorted(controllers)}")
         for kind, ctrl in controllers.items():
@@ -179,8 +202,7 @@ class ControllerNode:
             LeaseRefused: another controller holds it.
             RobotUnavailable: the robot did not answer.
         """
-        meta = self.meta
-        assert meta is not None, "call connect() first"
+        meta = self._meta()
         replies = control_request(
             self.session, self.cfg.robot_id, self.cfg.controller_id, VERB_CLAIM, remote_only=True
         )
@@ -234,78 +256,26 @@ class ControllerNode:
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         """One control step, run in the state subscriber's callback (Zenoh's receiving
-        thread, so no thread hand-off sits in the round trip): decode, (re)start if
-        needed, compute, publish the command."""
+        thread, so no thread hand-off sits in the round trip): decode, answer a repeated
+        state again, drop a reordered one, (re)start if needed, compute, publish."""
         if self._stop.is_set():
             return
         now = time.monotonic_ns()
-        meta = self.meta
-        assert meta is not None
-        try:
-            msg = decode_state(sample.payload.to_bytes(), meta.dof)
-        except DecodeError as exc:
-            self.rejected.add(exc)
-            self._rlog.warning(exc.reason, "rejected state: %s", exc)
+        msg = self._decode(sample)
+        if msg is None:
             return
-        st = msg.state
         with self._step_lock:
-            if msg.seq == self._last_seq and self._last_cmd is not None and self._cmd_pub is not None:
-                # the robot sent the state again (lock-step: it still waits for our answer)
-                # or the network duplicated it: the same answer again, nothing recomputed
-                self.repeated += 1
-                self.stale = False
-                self._last_rx_ns = now
-                self._cmd_pub.put(self._last_cmd)
+            if self._repeated(msg, now) or self._reordered(msg):
                 return
-            if msg.seq < self._last_seq and not self.stale:
-                # overtaken by a newer state: its command could only arrive stale, and its
-                # older time would look like a scenario restart
-                self.out_of_order += 1
-                self._rlog.warning(
-                    "order", "dropped state %d: older than state %d (reordered)", msg.seq, self._last_seq
-                )
-                return
-            ctrl = self.controller
-            restart = (
-                self._first
-                or self.stale
-                or st.time_s < self._last_time
-                or (self._last_mode in _SAFE_STOP and st.mode not in _SAFE_STOP)  # recovered
-            )
-            if self._pending_switch:
-                self.active, self._pending_switch = self._pending_switch, ""
-                ctrl = self.controller
-                restart = True
-            if restart:
-                if not self._first:
-                    self.resets += 1
-                    log.info("restarting %s on the moving robot at t = %.3f s", ctrl.kind, st.time_s)
-                ctrl.reset(
-                    st.time_s,
-                    st.q_rad,
-                    st.dq_rad_per_s,
-                    st.tau_cmd_Nm,
-                    align_reference=self.cfg.align_first if self._first else True,
-                )
-                if self.stale:
-                    log.info("robot %r is back", self.cfg.robot_id)
-                    self._reclaim.set()  # a new robot process has a free lease
-                elif self._last_mode in _SAFE_STOP:
-                    self._reclaim.set()  # the lease may have lapsed during a long safe stop
-                self._first = False
-                self.stale = False
+            ctrl = self._controller_for(msg.state)
+            st = msg.state
             self._last_seq = msg.seq
             self._last_rx_ns = now
             self._last_time = st.time_s
             self._last_mode = st.mode
             tau = ctrl.compute(st.time_s, st.q_rad, st.dq_rad_per_s, st.tau_ext_Nm)
-            pub, enc = self._cmd_pub, self._encoder
-            if pub is None or enc is None:
+            if not self._publish_command(tau, msg.seq):
                 return
-            payload = enc.encode(tau, msg.seq, self._cmd_seq)
-            pub.put(payload)
-            self._last_cmd = payload
-            self._cmd_seq += 1
             self.states += 1
             if self.on_state is not None:
                 self.on_state(msg, ctrl)
@@ -314,15 +284,102 @@ class ControllerNode:
             if self.cfg.steps is not None and self.states >= self.cfg.steps:
                 self._stop.set()
 
+    def _decode(self, sample: zenoh.Sample) -> StateMsg | None:
+        """The state, or None (counted and logged) if it breaks the contract."""
+        try:
+            return decode_state(sample.payload.to_bytes(), self._dof)
+        except DecodeError as exc:
+            self.rejected.add(exc)
+            self._rlog.warning(exc.reason, "rejected state: %s", exc)
+            return None
+
+    def _repeated(self, msg: StateMsg, now_ns: int) -> bool:
+        """The robot sent the state again (lock-step: it still waits for our answer) or the
+        network duplicated it: the same answer again, nothing recomputed."""
+        if msg.seq != self._last_seq or self._last_cmd is None or self._cmd_pub is None:
+            return False
+        self.repeated += 1
+        self.stale = False
+        self._last_rx_ns = now_ns
+        self._cmd_pub.put(self._last_cmd)
+        return True
+
+    def _reordered(self, msg: StateMsg) -> bool:
+        """Overtaken by a newer state: its command could only arrive stale, and its older time
+        would look like a scenario restart (dropped, counted)."""
+        if msg.seq >= self._last_seq or self.stale:
+            return False
+        self.out_of_order += 1
+        self._rlog.warning(
+            "order", "dropped state %d: older than state %d (reordered)", msg.seq, self._last_seq
+        )
+        return True
+
+    def _controller_for(self, st: RobotState) -> Controller:
+        """The controller to run on ``st``: the active one, switched if asked, restarted on
+        the moving robot after the first state, a stale robot, a time jump back (scenario
+        restart), the end of a safe stop, or a switch."""
+        restart = (
+            self._first
+            or self.stale
+            or st.time_s < self._last_time
+            or (self._last_mode in _SAFE_STOP and st.mode not in _SAFE_STOP)  # recovered
+        )
+        if self._pending_switch:
+            self.active, self._pending_switch = self._pending_switch, ""
+            restart = True
+        ctrl = self.controller
+        if restart:
+            self._restart(ctrl, st)
+        return ctrl
+
+    def _restart(self, ctrl: Controller, st: RobotState) -> None:
+        """Reset ``ctrl`` on the robot's current state (no torque jump), and re-claim the
+        lease where the robot may have lost it."""
+        if not self._first:
+            self.resets += 1
+            log.info("restarting %s on the moving robot at t = %.3f s", ctrl.kind, st.time_s)
+        ctrl.reset(
+            st.time_s,
+            st.q_rad,
+            st.dq_rad_per_s,
+            st.tau_cmd_Nm,
+            align_reference=self.cfg.align_first if self._first else True,
+        )
+        if self.stale:
+            log.info("robot %r is back", self.cfg.robot_id)
+            self._reclaim.set()  # a new robot process has a free lease
+        elif self._last_mode in _SAFE_STOP:
+            self._reclaim.set()  # the lease may have lapsed during a long safe stop
+        self._first = False
+        self.stale = False
+
+    def _publish_command(self, tau: np.ndarray, state_seq: int) -> bool:
+        """Put the command answering state ``state_seq``; False if the node is shutting down."""
+        pub, enc = self._cmd_pub, self._encoder
+        if pub is None or enc is None:
+            return False
+        payload = enc.encode(tau, state_seq, self._cmd_seq)
+        pub.put(payload)
+        self._last_cmd = payload
+        self._cmd_seq += 1
+        return True
+
     def run(self) -> int:
         """Serve until stopped (or ``steps`` states); returns the number of states served.
 
         The control steps run in the state callback; this thread watches for a silent
         robot (stale after ``stale_after_ms``) and for the stop request.
+
+        Raises:
+            NotConnected: :meth:`connect` and :meth:`use` were not called first.
+            LeaseRefused: another controller took the lease while the robot was away.
         """
-        meta = self.meta
-        assert meta is not None and self.controllers, "call connect() and use() first"
+        meta = self._meta()
+        if not self.controllers:
+            raise NotConnected("call use() first: no controller installed")
         cfg = self.cfg
+        self._dof = meta.dof
         s = self.session
         self._encoder = CommandEncoder(cfg.controller_id, meta.dof)
         self._tele_every = max(1, round(1.0 / (meta.period_s * min(cfg.telemetry_hz, 50.0))))
@@ -336,38 +393,9 @@ class ControllerNode:
         ctl = s.declare_queryable(self.keys.control, self._on_control)
         # indirect=False: run the step on Zenoh's network thread, no hand-off to another thread
         sub = s.declare_subscriber(self.keys.state, zenoh.handlers.Callback(self._on_state, indirect=False))
-        latency = None
-        if cfg.rt:
-            if cfg.rt_cpus:
-                pin_process(set(cfg.rt_cpus))
-            latency = CpuLatencyRequest()
-            n = make_process_realtime()
-            log.info(
-                "real time: SCHED_FIFO on %d threads, memory locked: %s, 0 µs CPU latency: %s",
-                n,
-                lock_memory(),
-                latency.active,
-            )
-        limit = int(cfg.stale_after_ms * 1e6)
-        claimer: threading.Thread | None = None  # the claim is a query: never on this thread
         try:
-            while not self._stop.wait(0.005):
-                last = self._last_rx_ns
-                if last and not self.stale and time.monotonic_ns() - last > limit:
-                    self.stale = True
-                    self.stale_events += 1
-                    log.warning(
-                        "robot %r stale: no state for %.0f ms; will restart on its return",
-                        cfg.robot_id,
-                        (time.monotonic_ns() - last) * 1e-6,
-                    )
-                if self._reclaim.is_set() and claimer is None:
-                    claimer = threading.Thread(target=self._claim_again, name="reclaim", daemon=True)
-                    claimer.start()
-                if claimer is not None and not claimer.is_alive():
-                    claimer = None
-                    if self._lost is not None:
-                        break
+            with RealtimeScope(cfg.rt, "controller", log):
+                self._watch()
         finally:
             sub.undeclare()
             with self._step_lock:  # let a running step finish before the publishers go
@@ -377,11 +405,32 @@ class ControllerNode:
                 self._cmd_pub = None
                 for p in pubs:
                     p.undeclare()
-            if latency is not None:
-                latency.close()
         if self._lost is not None:
             raise self._lost
         return self.states
+
+    def _watch(self) -> None:
+        """Until stopped: mark a silent robot stale, and re-claim the lease when a step asks
+        (the claim is a query: never on the callback thread)."""
+        limit = int(self.cfg.stale_after_ms * 1e6)
+        claimer: threading.Thread | None = None
+        while not self._stop.wait(0.005):
+            last = self._last_rx_ns
+            if last and not self.stale and time.monotonic_ns() - last > limit:
+                self.stale = True
+                self.stale_events += 1
+                log.warning(
+                    "robot %r stale: no state for %.0f ms; will restart on its return",
+                    self.cfg.robot_id,
+                    (time.monotonic_ns() - last) * 1e-6,
+                )
+            if self._reclaim.is_set() and claimer is None:
+                claimer = threading.Thread(target=self._claim_again, name="reclaim", daemon=True)
+                claimer.start()
+            if claimer is not None and not claimer.is_alive():
+                claimer = None
+                if self._lost is not None:
+                    return
 
     def _claim_again(self) -> None:
         """After the robot was stale: claim the lease again (a restarted robot process
@@ -399,12 +448,14 @@ class ControllerNode:
             self._reclaim.set()
 
     def _telemetry(self, msg: StateMsg, ctrl: Controller) -> TelemetryMsg:
+        """Copies of the controller's signals at this state (50 Hz, so copies are fine)."""
         self._telemetry_seq += 1
         st = msg.state
-        rabic = ctrl.kind == "rabic"
+        sig = ctrl.signals()
 
-        def opt(name: str) -> np.ndarray | None:
-            return np.array(getattr(ctrl, name), dtype=np.float64) if rabic else None
+        def copy(name: str) -> np.ndarray | None:
+            v = sig.get(name)
+            return None if v is None else np.array(v, dtype=np.float64)
 
         return TelemetryMsg(
             controller_id=self.cfg.controller_id,
@@ -414,13 +465,8 @@ class ControllerNode:
             params_name=ctrl.params_name,
             tick=st.tick,
             time_s=st.time_s,
-            theta_d_rad=np.array(ctrl.theta_d, dtype=np.float64),
-            e_rad=np.array(ctrl.e, dtype=np.float64),
-            tau_Nm=np.array(ctrl.tau, dtype=np.float64),
-            theta_r_rad=opt("theta_r"),
-            xi1=opt("xi1"),
-            xi2=opt("xi2"),
-            z=opt("z"),
-            phi_hat=opt("phi_hat"),
-            psi_hat=opt("psi_hat"),
+            theta_d_rad=np.array(sig["theta_d"], dtype=np.float64),
+            e_rad=np.array(sig["e"], dtype=np.float64),
+            tau_Nm=np.array(sig["tau"], dtype=np.float64),
+            **{field_name: copy(signal) for field_name, signal in _TELEMETRY_OPTIONAL.items()},
         )

@@ -105,8 +105,7 @@ class LimitParams:
     @property
     def rate_limited(self) -> bool:
         """Whether any joint has a finite rate limit."""
-        assert self.tau_rate_max_Nm_per_s is not None
-        return any(math.isfinite(r) for r in self.tau_rate_max_Nm_per_s)
+        return any(math.isfinite(r) for r in self.tau_rate_max_Nm_per_s or ())
 
 
 SignMode = Literal["sign", "tanh"]

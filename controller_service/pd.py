@@ -44,6 +44,11 @@ class PDController:
         """Name of the parameter set."""
         return self.params.name
 
+    def signals(self) -> dict[str, FloatArray]:
+        """The live buffers of θd, e = θd − θ and τ (see
+        :meth:`controller_service.base.Controller.signals`)."""
+        return {"theta_d": self.theta_d, "e": self.e, "tau": self.tau}
+
     def reset(
         self,
         t_s: float,

@@ -50,6 +50,17 @@ class SineTrajectory:
         """Number of joints."""
         return len(self.offset_rad)
 
+    def positions(self, t_s: FloatArray | Sequence[float]) -> FloatArray:
+        """θd at each of the times ``t_s`` [s], shape (len(t_s), dof) [rad] (for analysis,
+        not the loop: it evaluates time by time)."""
+        times = np.asarray(t_s, dtype=np.float64).ravel()
+        ev = self.evaluator()
+        out = np.zeros((times.size, self.dof))
+        for i, t in enumerate(times.tolist()):
+            ev.evaluate(t)
+            out[i] = ev.q
+        return out
+
     def evaluator(self, out: FloatArray | None = None) -> TrajectoryEvaluator:
         """A stateful evaluator with its own output buffers (one per control loop).
 

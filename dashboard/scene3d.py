@@ -421,7 +421,7 @@ def scene_for_meta(meta: RobotMeta) -> SceneModel:
         if model_name == "wmm":
             from robot_emulator.scenes import BASE_JOINT, WHEEL_JOINTS
 
-            params = getattr(backend, "scene_params", None)
+            params = backend.scene_params
             if params is not None and all(w in meta.joint_names for w in WHEEL_JOINTS):
                 wheels = (meta.joint_names.index(WHEEL_JOINTS[0]), meta.joint_names.index(WHEEL_JOINTS[1]))
                 base = backend.scene_observation()

@@ -40,9 +40,9 @@ from franka_bridge.supervisor import Action, MotionSupervisor, Phase
 from rabic_contract.errors import RabicError
 from rabic_contract.messages import REFLEX_COMMUNICATION, REFLEX_ESTOP, HealthMsg
 from rabic_contract.robot import MODE_ESTOP, MODE_IDLE, MODE_MOVE, MODE_REFLEX, RobotMeta, RobotState
-from rabic_contract.rt import lock_memory, make_thread_realtime
+from rabic_contract.rt import lock_memory, lower_timer_slack, make_thread_realtime
 from robot_runtime.endpoint import RobotEndpoint
-from robot_runtime.loop import lower_timer_slack
+from robot_runtime.safety import SafeStop
 
 log = logging.getLogger("rabic.bridge")
 
@@ -155,7 +155,7 @@ class FrankaBridge:
         self.cycles = 0
         self.robot_cycles_lost = 0
         self.faults = 0
-        self.estop = False
+        self.safety = SafeStop(endpoint)
         self.offline = False
         self.fault_reason = ""
         self.stopped = False
@@ -171,6 +171,11 @@ class FrankaBridge:
         self._hist_count = 0
 
     # --- modes ------------------------------------------------------------------------
+    @property
+    def estop(self) -> bool:
+        """An e-stop is active (until recover)."""
+        return self.safety.estop
+
     @property
     def mode(self) -> str:
         """The protocol mode now."""
@@ -344,25 +349,19 @@ class FrankaBridge:
 
     # --- control verbs, lease ---------------------------------------------------------
     def _controls(self, st: RobotState) -> None:
-        ep, mon, sup = self.endpoint, self.endpoint.monitor, self.sup
-        estop, recover, restart = ep.flags.take()
+        sup, safety = self.sup, self.safety
+        req = safety.take()
         now = time.monotonic_ns()
-        if estop and not self.estop:
-            self.estop = True
-            mon.trip(REFLEX_ESTOP, st.tick)
+        if req.estop and safety.enter_estop(st.tick, "damping, then the motion is finished; send recover"):
             sup.stop(REFLEX_ESTOP, Phase.HALTED, now)
-            log.warning("e-stop at tick %d: damping, then the motion is finished; send recover", st.tick)
-        if recover:
+        if req.recover:
             self._recover_pending = True
         if self._recover_pending and sup.phase is not Phase.STOPPING:
             self._recover_pending = False
             self._recover(st)
-        if restart:
+        if req.restart:
             self._t0_robot_s = self.robot.robot_time_s
-            reason, tick = mon.reflex_reason, mon.reflex_tick
-            mon.reset()
-            if reason:  # a real robot leaves a safe stop only on recover
-                mon.trip(reason, tick)
+            safety.restart_counters(keep_reflex=True)  # a real robot leaves a safe stop only on recover
             log.info("scenario restarted: tick and time from 0, counters reset")
         if self.stopped:
             sup.stop("shutdown", Phase.DONE, now)
@@ -386,19 +385,13 @@ class FrankaBridge:
                 return
             log.info("automatic error recovery done (%s)", self.fault_reason or "robot reflex")
         self.fault_reason = ""
-        self.estop = False
-        mon.recover()
+        self.safety.leave()
         sup.recover()
         self.shaper.reset()
         log.info("recovered at tick %d: the next command starts a motion", st.tick)
 
     def _health(self, st: RobotState) -> None:
-        ep = self.endpoint
-        lost = ep.lease.expire(time.monotonic_ns())
-        if lost:
-            log.warning("lease of %r lapsed: no command for %.1f s", lost, ep.lease.timeout_ns * 1e-9)
-        self.last_health = ep.health(st.tick, self.mode)
-        ep.publish_health(self.last_health)
+        self.last_health = self.safety.publish_health(st.tick, self.mode)
 
     # --- errors -----------------------------------------------------------------------
     def _on_fault(self, exc: RobotFault) -> None:
@@ -437,14 +430,12 @@ class FrankaBridge:
         )
 
     def _offline_cycle(self) -> None:
-        ep = self.endpoint
         time.sleep(OFFLINE_PERIOD_S)
-        _, recover, _ = ep.flags.take()
+        recover = self.safety.take().recover
         if self.stopped:
             self.sup.stop("shutdown", Phase.DONE, time.monotonic_ns())
             return
-        self.last_health = ep.health(self.robot.state.tick, MODE_REFLEX)
-        ep.publish_health(self.last_health)
+        self.last_health = self.safety.publish_health(self.robot.state.tick, MODE_REFLEX)
         if not recover:
             return
         try:
@@ -454,8 +445,7 @@ class FrankaBridge:
             return
         self.offline = False
         self.fault_reason = ""
-        self.estop = False
-        ep.monitor.recover()
+        self.safety.leave()
         self.sup.recover()
         self.shaper.reset()
         self._t_read = 0

@@ -2,21 +2,14 @@
 
 from __future__ import annotations
 
+import argparse
 import logging
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from controller_service.base import Controller
-from controller_service.node import ControllerNode, ControllerNodeConfig, StateHook
-from controller_service.params import RabicParams
-from rabic_contract.messages import StateMsg
+from rabic_cli.rt_args import add_rt_arguments, rt_from_args
 from rabic_contract.proc import run_until_signal
-from rabic_contract.zenoh_config import ZenohOptions, open_session
-from rabic_scenarios.catalog import scenario_for
-from rabic_scenarios.factories import build_controllers
-from rabic_scenarios.lockstep import CONTROLLER_FIELDS
-from rabic_scenarios.runlog import RunLog
+from rabic_contract.rt import RealtimeConfig
+from rabic_contract.zenoh_config import ZenohOptions, add_zenoh_arguments, open_session, options_from_args
 
 log = logging.getLogger("rabic.controller")
 
@@ -35,28 +28,55 @@ class ControllerRunConfig:
     align_first: bool = True
     meta_timeout_s: float = 10.0
     log_file: str | None = None
-    rt: bool = False
-    cpus: frozenset[int] = frozenset()
+    rt: RealtimeConfig = field(default_factory=RealtimeConfig)
 
 
-class ControllerRecorder:
-    """Keeps the controller's side of every state 0..steps-1 (lock-step logs)."""
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `rabic controller`."""
+    parser.add_argument("--robot", required=True, help="robot id")
+    parser.add_argument("--controller", choices=("rabic", "pd"), default="rabic")
+    parser.add_argument("--scenario", help="desired trajectory of this scenario")
+    parser.add_argument("--params", help="controller parameter TOML")
+    parser.add_argument("--id", help="controller id (default: KIND@ROBOT)")
+    parser.add_argument("--steps", type=int, help="stop after this many states")
+    parser.add_argument("--meta-timeout", type=float, default=10.0, help="wait this long for the robot [s]")
+    parser.add_argument("--log", help="with --steps: save the controller internals to this .npz")
+    parser.add_argument(
+        "--scenario-start",
+        action="store_true",
+        help="the robot starts at θd(0): start the reference at θd (scenario runs)",
+    )
+    parser.add_argument("--verbose", action="store_true")
+    add_rt_arguments(parser)
+    add_zenoh_arguments(parser)
 
-    def __init__(self, steps: int, dof: int, n_terms: int) -> None:
-        self.log = RunLog(steps=steps, dof=dof, n_terms=n_terms)
 
-    def __call__(self, msg: StateMsg, ctrl: Controller) -> None:
-        k = msg.state.tick
-        if k < self.log.steps:
-            self.log.record_controller(k, ctrl)
+def run(ns: argparse.Namespace) -> int:
+    """Entry point of `rabic controller`."""
+    return serve(
+        ControllerRunConfig(
+            robot_id=ns.robot,
+            controller=ns.controller,
+            scenario=ns.scenario,
+            params_file=ns.params,
+            controller_id=ns.id or "",
+            zenoh=options_from_args(ns),
+            steps=ns.steps,
+            meta_timeout_s=ns.meta_timeout,
+            log_file=ns.log,
+            align_first=not ns.scenario_start,
+            rt=rt_from_args(ns),
+        )
+    )
 
-    def save(self, path: str) -> None:
-        """Write the controller fields to an .npz file."""
-        np.savez(path, **{name: getattr(self.log, name) for name in CONTROLLER_FIELDS})
 
-
-def run(cfg: ControllerRunConfig, on_state: StateHook | None = None) -> int:
+def serve(cfg: ControllerRunConfig) -> int:
     """Connect to the robot, check it, claim it and control it until a signal."""
+    from controller_service.node import ControllerNode, ControllerNodeConfig
+    from rabic_scenarios.catalog import scenario_for
+    from rabic_scenarios.factories import build_controllers
+    from rabic_scenarios.lockstep import ControllerSideLog
+
     cid = cfg.controller_id or f"{cfg.controller}@{cfg.robot_id}"
     node_cfg = ControllerNodeConfig(
         robot_id=cfg.robot_id,
@@ -65,10 +85,9 @@ def run(cfg: ControllerRunConfig, on_state: StateHook | None = None) -> int:
         align_first=cfg.align_first,
         meta_timeout_s=cfg.meta_timeout_s,
         rt=cfg.rt,
-        rt_cpus=cfg.cpus,
     )
     with open_session(cfg.zenoh) as session:
-        node = ControllerNode(session, node_cfg, on_state=on_state)
+        node = ControllerNode(session, node_cfg)
         meta = node.connect()
         scenario = scenario_for(meta.model if meta.model in ("fr3", "wmm") else "fr3", cfg.scenario)
         controllers = build_controllers(
@@ -77,10 +96,9 @@ def run(cfg: ControllerRunConfig, on_state: StateHook | None = None) -> int:
         node.use(controllers, cfg.controller)
         recorder = None
         if cfg.log_file and cfg.steps:
-            active = controllers[cfg.controller]
-            params = getattr(active, "params", None)
-            n_terms = params.n_terms if isinstance(params, RabicParams) else 1
-            recorder = ControllerRecorder(cfg.steps, meta.dof, n_terms)
+            phi_hat = controllers[cfg.controller].signals().get("phi_hat")  # (dof, n_terms)
+            n_terms = 1 if phi_hat is None else int(phi_hat.shape[1])
+            recorder = ControllerSideLog(cfg.steps, meta.dof, n_terms)
             node.on_state = recorder
         node.claim()
         log.info(

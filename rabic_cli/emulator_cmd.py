@@ -2,22 +2,19 @@
 
 from __future__ import annotations
 
-import json
+import argparse
 import logging
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from rabic_cli.bench.results import save_stats
+from rabic_cli.rt_args import add_rt_arguments, rt_from_args
+from rabic_contract.messages import CONSECUTIVE_MISS_LIMIT
 from rabic_contract.proc import run_until_signal
-from rabic_contract.robot import RobotState
-from rabic_contract.zenoh_config import ZenohOptions, open_session
-from rabic_scenarios.catalog import initial_state, scenario_for
-from rabic_scenarios.factories import make_backend
-from rabic_scenarios.runlog import SCENE_DECIMATION
-from robot_runtime.endpoint import RobotEndpoint
-from robot_runtime.lease import CommandLease
-from robot_runtime.loop import LoopConfig, RobotLoop
+from rabic_contract.rt import RealtimeConfig
+from rabic_contract.zenoh_config import ZenohOptions, add_zenoh_arguments, open_session, options_from_args
 
 log = logging.getLogger("rabic.emulator")
 
@@ -41,62 +38,71 @@ class EmulatorRunConfig:
     log_file: str | None = None
     stats_file: str | None = None
     arm_gravity_compensation: bool = True
-    rt: bool = False
-    cpus: frozenset[int] = frozenset()
-    miss_limit: int = 20
-
-
-class StateRecorder:
-    """Keeps states 0..steps-1 and scene observations every 10 ticks (lock-step logs)."""
-
-    def __init__(self, backend: Any, steps: int, dof: int) -> None:
-        self.backend = backend
-        self.rows: dict[str, np.ndarray] = {
-            name: np.zeros((steps, dof)) for name in ("q", "dq", "tau_applied", "tau_measured", "tau_ext")
-        }
-        self.rows["t_s"] = np.zeros(steps)
-        self.rows["contact_force"] = np.zeros(steps)
-        self.rows["torque_limited"] = np.zeros(steps, dtype=bool)
-        self.scene: list[dict[str, Any]] = []
-        self.steps = steps
-
-    def __call__(self, seq: int, state: RobotState) -> None:
-        k = seq
-        if k >= self.steps:
-            return
-        r = self.rows
-        r["t_s"][k] = state.time_s
-        r["q"][k] = state.q_rad
-        r["dq"][k] = state.dq_rad_per_s
-        r["tau_applied"][k] = state.tau_cmd_Nm
-        r["tau_measured"][k] = state.tau_measured_Nm
-        r["tau_ext"][k] = state.tau_ext_Nm
-        r["contact_force"][k] = state.contact_force_N
-        r["torque_limited"][k] = state.torque_limited
-        if k % SCENE_DECIMATION == 0:
-            self.scene.append(self.backend.scene_observation())
-
-    def save(self, path: str) -> None:
-        """Write the rows and the scene observations (JSON) to an .npz file."""
-        arrays: dict[str, Any] = dict(self.rows)
-        arrays["scene"] = np.array(json.dumps(self.scene, default=_jsonable))
-        np.savez(path, **arrays)
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, np.generic):
-        return v.item()
-    raise TypeError(type(v).__name__)
+    rt: RealtimeConfig = field(default_factory=RealtimeConfig)
+    miss_limit: int = CONSECUTIVE_MISS_LIMIT
 
 
 def _restart(backend: Any, q0: np.ndarray, dq0: np.ndarray) -> None:
     backend.reset(q0, dq0)
 
 
-def run(cfg: EmulatorRunConfig) -> int:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `rabic emulator`."""
+    parser.add_argument("--model", choices=("fr3", "wmm"), default="fr3")
+    parser.add_argument("--robot", help="robot id in the key expressions (default: the model name)")
+    parser.add_argument("--scenario", help="scene and initial state of this scenario")
+    parser.add_argument("--no-obstacle", action="store_true")
+    parser.add_argument(
+        "--no-arm-gravity-compensation",
+        action="store_true",
+        help="WMM: the arm's motors do not add gravity compensation",
+    )
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--realtime", action="store_true", help="1 kHz with deadlines (default)")
+    mode.add_argument("--lockstep", action="store_true", help="wait for each command")
+    parser.add_argument("--steps", type=int, help="stop after this many commands")
+    parser.add_argument(
+        "--miss-limit",
+        type=int,
+        default=CONSECUTIVE_MISS_LIMIT,
+        help=f"consecutive misses that trip the reflex (a real FR3: {CONSECUTIVE_MISS_LIMIT})",
+    )
+    parser.add_argument("--log", help="lock-step: save every state to this .npz")
+    parser.add_argument("--stats", help="save every round-trip / jitter sample to this .npz")
+    parser.add_argument("--verbose", action="store_true")
+    add_rt_arguments(parser)
+    add_zenoh_arguments(parser, hub=True)
+
+
+def run(ns: argparse.Namespace) -> int:
+    """Entry point of `rabic emulator`."""
+    return serve(
+        EmulatorRunConfig(
+            model=ns.model,
+            robot_id=ns.robot,
+            scenario=ns.scenario,
+            no_obstacle=ns.no_obstacle,
+            realtime=not ns.lockstep,
+            steps=ns.steps,
+            zenoh=options_from_args(ns),
+            log_file=ns.log,
+            stats_file=ns.stats,
+            arm_gravity_compensation=not ns.no_arm_gravity_compensation,
+            miss_limit=ns.miss_limit,
+            rt=rt_from_args(ns),
+        )
+    )
+
+
+def serve(cfg: EmulatorRunConfig) -> int:
     """Serve the emulated robot until a signal (or ``steps`` commands in lock-step)."""
+    from rabic_scenarios.catalog import initial_state, scenario_for
+    from rabic_scenarios.factories import make_backend
+    from rabic_scenarios.lockstep import RobotSideLog
+    from robot_runtime.endpoint import RobotEndpoint
+    from robot_runtime.lease import CommandLease
+    from robot_runtime.loop import LoopConfig, RobotLoop
+
     scenario = scenario_for(cfg.model, cfg.scenario)
     backend = make_backend(
         cfg.model,
@@ -111,7 +117,7 @@ def run(cfg: EmulatorRunConfig) -> int:
     meta = backend.meta
     recorder = None
     if cfg.log_file and cfg.steps:
-        recorder = StateRecorder(backend, cfg.steps, meta.dof)
+        recorder = RobotSideLog(backend, cfg.steps, meta.dof)
     try:
         with open_session(cfg.zenoh) as session:
             endpoint = RobotEndpoint(session, meta, CommandLease(), miss_limit=cfg.miss_limit)
@@ -120,7 +126,7 @@ def run(cfg: EmulatorRunConfig) -> int:
             loop = RobotLoop(
                 backend,
                 endpoint,
-                LoopConfig(realtime=cfg.realtime, steps=cfg.steps, rt=cfg.rt, rt_cpus=cfg.cpus),
+                LoopConfig(realtime=cfg.realtime, steps=cfg.steps, rt=cfg.rt),
                 on_restart=lambda: _restart(backend, q0, dq0),
                 on_tick=recorder,
             )
@@ -158,26 +164,7 @@ def run(cfg: EmulatorRunConfig) -> int:
                 endpoint.last_state_seq,
             )
             if cfg.stats_file:
-                mon = endpoint.monitor
-                assert mon.rtt_log is not None and mon.jitter_log is not None
-                np.savez(
-                    cfg.stats_file,
-                    rtt_us=np.array(mon.rtt_log.samples()),
-                    jitter_us=np.array(mon.jitter_log.samples()),
-                    counters=np.array(
-                        json.dumps(
-                            {
-                                "cycles": health.cycles,
-                                "misses": health.misses,
-                                "stale": health.stale,
-                                "rejected": health.rejected,
-                                "consecutive_misses_max": health.consecutive_misses_max,
-                                "success_rate_min": health.success_rate_min,
-                                "reflex_trips": mon.reflex_trips,
-                            }
-                        )
-                    ),
-                )
+                save_stats(cfg.stats_file, endpoint.monitor, health)
     finally:
         if recorder is not None and cfg.log_file:
             recorder.save(cfg.log_file)

@@ -1,16 +1,13 @@
-"""`rabic scenario run`: one scenario or all, with summary.md for `all`."""
+"""`rabic scenario list|run`: the paper's scenarios; `run all` also writes summary.md."""
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
-from rabic_scenarios.catalog import SCENARIOS, get_scenario
-from rabic_scenarios.runner import RunOptions, run_inprocess
-from rabic_scenarios.summary import write_summary
+from rabic_contract.zenoh_config import add_zenoh_arguments, zenoh_argv
 
 
 @dataclass(frozen=True)
@@ -27,7 +24,56 @@ class ScenarioRunConfig:
     zenoh_argv: tuple[str, ...] = ()
 
 
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``list`` and ``run``."""
+    sub = parser.add_subparsers(dest="scenario_cmd", required=True)
+    sub.add_parser("list", help="list the scenarios").set_defaults(scenario_run=run_list)
+    run_p = sub.add_parser("run", help="run a scenario (or 'all') and write DIR/NAME/")
+    run_p.add_argument("name", help="A.1 A.2 A.3 B.1 B.2 B.3 C D, or all")
+    run_p.add_argument("--out", default="runs", help="output directory (default: runs)")
+    run_p.add_argument("--no-obstacle", action="store_true", help="remove the obstacle")
+    run_p.add_argument("--params", help="controller parameter TOML instead of the paper's set")
+    run_p.add_argument("--duration", type=float, help="run length [s] instead of the scenario's")
+    run_p.add_argument("--transport", choices=("inprocess", "zenoh"), default="inprocess")
+    run_p.add_argument("--metrics-only", action="store_true", help="skip plots and the MCAP log")
+    run_p.add_argument("--verbose", action="store_true")
+    add_zenoh_arguments(run_p)
+    run_p.set_defaults(scenario_run=run_scenarios)
+
+
+def run_list(ns: argparse.Namespace) -> int:
+    """Print the catalogue."""
+    from rabic_scenarios.catalog import SCENARIOS
+
+    del ns
+    for s in SCENARIOS.values():
+        print(
+            f"{s.name:4s} {s.model:3s} {s.controller:5s} {s.box_mass_kg:6.3f} kg "
+            f"{s.duration_s:5.1f} s  {s.description}"
+        )
+    return 0
+
+
+def run_scenarios(ns: argparse.Namespace) -> int:
+    """Entry point of `rabic scenario run`."""
+    return run_scenarios_of(
+        ScenarioRunConfig(
+            name=ns.name,
+            out_dir=ns.out,
+            no_obstacle=ns.no_obstacle,
+            params_file=ns.params,
+            duration_s=ns.duration,
+            transport=ns.transport,
+            write_outputs=not ns.metrics_only,
+            zenoh_argv=tuple(zenoh_argv(ns, shared_only=True)),
+        )
+    )
+
+
 def _run_one(name: str, cfg: ScenarioRunConfig, out: Path) -> dict[str, Any]:
+    from rabic_scenarios.catalog import get_scenario
+    from rabic_scenarios.runner import RunOptions, run_inprocess
+
     scenario = get_scenario(name)
     opts = RunOptions(
         no_obstacle=cfg.no_obstacle,
@@ -50,8 +96,19 @@ def _line(m: dict[str, Any]) -> str:
     )
 
 
-def run(cfg: ScenarioRunConfig) -> int:
+def run(ns: argparse.Namespace) -> int:
+    """Entry point of `rabic scenario list|run`."""
+    result: int = ns.scenario_run(ns)
+    return result
+
+
+def run_scenarios_of(cfg: ScenarioRunConfig) -> int:
     """Run and print a line per scenario."""
+    from tqdm import tqdm
+
+    from rabic_scenarios.catalog import SCENARIOS
+    from rabic_scenarios.summary import write_summary
+
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if cfg.name != "all":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import logging
 import signal
@@ -12,12 +13,18 @@ from types import FrameType
 
 import zenoh
 
-from rabic_cli.procs import Child, rabic_argv, stop_all, wait_any
 from rabic_contract.codec import decode_health
 from rabic_contract.errors import DecodeError
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import HealthMsg
-from rabic_contract.zenoh_config import DEFAULT_HUB_ENDPOINT, ZenohOptions, open_session
+from rabic_contract.proc import Child, rabic_argv, stop_all, wait_any
+from rabic_contract.zenoh_config import (
+    DEFAULT_HUB_ENDPOINT,
+    ZenohOptions,
+    add_zenoh_arguments,
+    open_session,
+    zenoh_argv,
+)
 from rabic_scenarios.catalog import scenario_for
 
 log = logging.getLogger("rabic.up")
@@ -45,6 +52,39 @@ class UpConfig:
     dashboard_port: int = 8080
 
 
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `rabic up`."""
+    parser.add_argument("--model", choices=("fr3", "wmm"), default="fr3")
+    parser.add_argument("--robot", help="robot id (default: the model name)")
+    parser.add_argument("--scenario", help="scenario (default: D on the FR3, B.3 on the WMM)")
+    parser.add_argument("--controller", choices=("rabic", "pd"), default="rabic")
+    parser.add_argument("--no-dashboard", action="store_true")
+    parser.add_argument("--port", type=int, default=8080, help="dashboard port")
+    parser.add_argument("--rt", action="store_true", help="real-time scheduling and CPU affinity")
+    parser.add_argument("--duration", type=float, help="stop after this many seconds")
+    parser.add_argument("--record", help="record every message to this MCAP file")
+    parser.add_argument("--verbose", action="store_true")
+    add_zenoh_arguments(parser)
+
+
+def run(ns: argparse.Namespace) -> int:
+    """Entry point of `rabic up`."""
+    return up(
+        UpConfig(
+            model=ns.model,
+            robot_id=ns.robot,
+            scenario=ns.scenario,
+            controller=ns.controller,
+            dashboard=not ns.no_dashboard,
+            rt=ns.rt,
+            duration_s=ns.duration,
+            zenoh_argv=zenoh_argv(ns),
+            record=ns.record,
+            dashboard_port=ns.port,
+        )
+    )
+
+
 def _hub_of(argv: list[str]) -> str:
     if "--hub" in argv:
         return argv[argv.index("--hub") + 1]
@@ -68,7 +108,7 @@ def summary_lines(h: HealthMsg | None, seconds: float) -> list[str]:
     ]
 
 
-def run(cfg: UpConfig) -> int:
+def up(cfg: UpConfig) -> int:
     """Start everything, print what runs where, stop all cleanly on a signal."""
     scenario = scenario_for(cfg.model, cfg.scenario)
     robot = cfg.robot_id or cfg.model

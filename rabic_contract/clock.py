@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from rabic_contract.errors import ParameterError
 
@@ -187,6 +188,29 @@ class LatencySummary:
     p999_us: float = 0.0
     max_us: float = 0.0
 
+    def as_dict(self, digits: int = 1) -> dict[str, float]:
+        """``{"count", "p50", "p90", "p99", "p999", "max"}``, rounded to ``digits`` (the
+        benchmarks' JSON)."""
+        return {
+            "count": self.count,
+            "p50": round(self.p50_us, digits),
+            "p90": round(self.p90_us, digits),
+            "p99": round(self.p99_us, digits),
+            "p999": round(self.p999_us, digits),
+            "max": round(self.max_us, digits),
+        }
+
+
+def summarize_us(samples_us: NDArray[np.float64] | list[float]) -> LatencySummary:
+    """Percentiles (linear interpolation) and maximum of latency samples [µs]."""
+    window = np.asarray(samples_us, dtype=np.float64)
+    if window.size == 0:
+        return LatencySummary()
+    p50, p90, p99, p999 = np.percentile(window, [50.0, 90.0, 99.0, 99.9]).tolist()
+    return LatencySummary(
+        count=int(window.size), p50_us=p50, p90_us=p90, p99_us=p99, p999_us=p999, max_us=float(window.max())
+    )
+
 
 class LatencyStats:
     """A ring buffer of latency samples [µs] with percentiles computed on demand.
@@ -248,16 +272,4 @@ class LatencyStats:
 
     def summary(self) -> LatencySummary:
         """Percentiles over the samples in the window."""
-        n = len(self)
-        if n == 0:
-            return LatencySummary()
-        window = np.frombuffer(self._buf, dtype=np.float64, count=n)
-        p50, p90, p99, p999 = np.percentile(window, [50.0, 90.0, 99.0, 99.9]).tolist()
-        return LatencySummary(
-            count=n,
-            p50_us=p50,
-            p90_us=p90,
-            p99_us=p99,
-            p999_us=p999,
-            max_us=float(window.max()),
-        )
+        return summarize_us(np.frombuffer(self._buf, dtype=np.float64, count=len(self)))

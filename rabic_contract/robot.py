@@ -1,8 +1,13 @@
-"""The robot backend interface shared by emulators and the real-robot bridge.
+"""The robot types every process shares (:class:`RobotMeta`, :class:`RobotState`, the
+modes) and the interface of a steppable robot (:class:`RobotBackend`).
 
-Every backend (FR3 emulator, mobile-manipulator emulator, pylibfranka bridge) implements
-:class:`RobotBackend`; the controller side only ever sees :class:`RobotMeta` and
-:class:`RobotState`.
+The emulators (FR3, mobile manipulator) implement :class:`RobotBackend`: the robot loop
+(:mod:`robot_runtime.loop`) steps one per tick, in real time or lock-step, and so does the
+in-process scenario runner. The real FR3 does not: libfranka paces its own 1 kHz cycle,
+so the bridge (:mod:`franka_bridge`) runs its own loop around pylibfranka. The seam both
+share is the robot side of the Zenoh interface, :mod:`robot_runtime.endpoint` (plus the
+deadline monitor, the lease and the safe stop): the controller side only ever sees
+:class:`RobotMeta` and :class:`RobotState` on the wire, whichever robot serves them.
 """
 
 from __future__ import annotations
@@ -139,15 +144,22 @@ class RobotState:
 
 
 class RobotBackend(Protocol):
-    """What every robot (emulated or real) offers to the loop that drives it."""
+    """A robot the loop steps itself (the emulators): what the robot loop and the scenario
+    runner need of it."""
 
     @property
     def meta(self) -> RobotMeta:
         """Static description."""
         ...
 
-    def reset(self) -> RobotState:
-        """Put the robot in its initial state and return it."""
+    @property
+    def scene_params(self) -> Any:
+        """The parameters of its scene (a frozen dataclass), or None."""
+        ...
+
+    def reset(self, q0: FloatArray | None = None, dq0: FloatArray | None = None) -> RobotState:
+        """Put the robot in its initial state (joint positions and velocities, default its
+        nominal pose at rest) and return it."""
         ...
 
     def state(self) -> RobotState:
@@ -164,6 +176,10 @@ class RobotBackend(Protocol):
 
     def scene_observation(self) -> dict[str, Any]:
         """Scene quantities for metrics (object poses, tilt, contact force)."""
+        ...
+
+    def describe(self) -> dict[str, Any]:
+        """What a run's metrics record about the robot and its scene (JSON-ready)."""
         ...
 
     def close(self) -> None:

@@ -1,11 +1,20 @@
-"""Real-time settings where permitted: SCHED_FIFO for the calling thread, CPU affinity,
-locked memory. Each falls back with a clear warning where it is not permitted."""
+"""Real-time settings where permitted: SCHED_FIFO, CPU affinity, locked memory, a 0 µs
+CPU wake-up latency request, 1 µs timer slack. Each falls back with a clear warning where
+it is not permitted.
+
+A loop process holds them with :class:`RealtimeScope` (``with RealtimeScope(cfg, "robot
+loop"):``), which applies the settings of a :class:`RealtimeConfig` and releases the
+latency request at the end.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import logging
 import os
+from dataclasses import dataclass, field
+from types import TracebackType
 
 from rabic_contract.errors import ParameterError
 
@@ -129,3 +138,84 @@ def parse_cpus(text: str | None) -> frozenset[int]:
         return frozenset(int(c) for c in text.split(","))
     except ValueError:
         raise ParameterError("cpus", f"got {text!r}", "comma-separated CPU numbers, e.g. 1 or 0,1") from None
+
+
+def lower_timer_slack() -> None:
+    """Ask Linux for 1 µs timer slack (default 50 µs), so short sleeps end on time."""
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6").prctl(29, 1000, 0, 0, 0)  # PR_SET_TIMERSLACK
+
+
+@dataclass(frozen=True, slots=True)
+class RealtimeConfig:
+    """The real-time settings of a loop process.
+
+    Attributes:
+        enabled: apply them (SCHED_FIFO on every thread, locked memory, the 0 µs CPU
+            latency request); False: normal scheduling.
+        cpus: pin every thread of the process to these CPUs (empty: no pinning).
+        priority: SCHED_FIFO priority, 1..99.
+    """
+
+    enabled: bool = False
+    cpus: frozenset[int] = field(default_factory=frozenset)
+    priority: int = 50
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.priority <= 99:
+            raise ParameterError("priority", f"got {self.priority}", "1..99 (SCHED_FIFO)")
+
+
+class RealtimeScope:
+    """Holds a loop process's real-time settings from ``__enter__`` to ``__exit__``.
+
+    Entering lowers the timer slack (always) and, if ``cfg.enabled``, pins the process,
+    holds the 0 µs CPU latency request, puts every thread in SCHED_FIFO and locks memory,
+    and logs one line saying what was applied. Leaving releases the latency request.
+
+    Attributes:
+        threads: threads put in SCHED_FIFO (0 where refused or not enabled).
+        locked: memory locked.
+        latency: the CPU latency request held.
+    """
+
+    def __init__(self, cfg: RealtimeConfig, role: str, logger: logging.Logger | None = None) -> None:
+        self.cfg = cfg
+        self.role = role
+        self._log = logger or log
+        self._latency: CpuLatencyRequest | None = None
+        self.threads = 0
+        self.locked = False
+
+    @property
+    def latency(self) -> bool:
+        """Whether the 0 µs CPU latency request is held."""
+        return self._latency is not None and self._latency.active
+
+    def __enter__(self) -> RealtimeScope:
+        lower_timer_slack()
+        cfg = self.cfg
+        if not cfg.enabled:
+            return self
+        if cfg.cpus:
+            pin_process(set(cfg.cpus))
+        self._latency = CpuLatencyRequest()
+        self.threads = make_process_realtime(cfg.priority)
+        self.locked = lock_memory()
+        self._log.info(
+            "%s real time: SCHED_FIFO %d on %d threads, memory locked: %s, 0 µs CPU latency: %s, CPUs %s",
+            self.role,
+            cfg.priority,
+            self.threads,
+            self.locked,
+            self.latency,
+            sorted(cfg.cpus) or "any",
+        )
+        return self
+
+    def __exit__(
+        self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if self._latency is not None:
+            self._latency.close()
+            self._latency = None

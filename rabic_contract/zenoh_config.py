@@ -181,6 +181,32 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, *, hub: bool = False) -
     parser.set_defaults(zenoh_is_hub=hub)
 
 
+def zenoh_argv(ns: argparse.Namespace, *, shared_only: bool = False) -> list[str]:
+    """The zenoh options parsed by :func:`add_zenoh_arguments`, as arguments again (for the
+    child processes of `rabic up`, a lock-step run or a benchmark).
+
+    Args:
+        ns: the parsed arguments.
+        shared_only: only ``--config``, ``--connect`` and ``--cfg`` (for children that meet
+            at a private hub of their own).
+    """
+    argv: list[str] = []
+    if ns.zenoh_mode and not shared_only:
+        argv += ["--mode", ns.zenoh_mode]
+    for e in ns.zenoh_connect:
+        argv += ["--connect", e]
+    if not shared_only:
+        for e in ns.zenoh_listen:
+            argv += ["--listen", e]
+    if ns.zenoh_config:
+        argv += ["--config", ns.zenoh_config]
+    for k, v in ns.zenoh_cfg:
+        argv += ["--cfg", f"{k}:{v}"]
+    if not shared_only and ns.zenoh_hub_endpoint != DEFAULT_HUB_ENDPOINT:
+        argv += ["--hub", ns.zenoh_hub_endpoint]
+    return argv
+
+
 def options_from_args(ns: argparse.Namespace) -> ZenohOptions:
     """Build :class:`ZenohOptions` from arguments parsed after :func:`add_zenoh_arguments`.
 

@@ -5,9 +5,6 @@ same outputs as the in-process run, to the last bit."""
 from __future__ import annotations
 
 import json
-import socket
-import subprocess
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -17,8 +14,11 @@ from typing import Any
 import numpy as np
 
 from controller_service.params import RabicParams
+from rabic_contract.messages import StateMsg
+from rabic_contract.proc import Child, free_port, rabic_argv, stop_all
+from rabic_contract.robot import RobotState
 from rabic_scenarios.catalog import Scenario
-from rabic_scenarios.runlog import RunLog
+from rabic_scenarios.runlog import SCENE_DECIMATION, RunLog
 from rabic_scenarios.runner import FinishedRun, RunOptions, finish_run, scenario_params
 
 CONTROLLER_FIELDS = ("tau_cmd", "theta_d", "theta_r", "xi1", "xi2", "z", "psi_hat", "phi_hat")
@@ -55,13 +55,6 @@ class SideLaunch:
         return [*self.prefix, *command, *zargs]
 
 
-def free_port() -> int:
-    """A free TCP port on loopback."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def run_lockstep_pair(
     scenario: Scenario,
     steps: int,
@@ -85,9 +78,7 @@ def run_lockstep_pair(
     zargs = ["--hub", hub, *zenoh_argv]
     robot_log = workdir / "robot.npz"
     ctrl_log = workdir / "controller.npz"
-    rabic = [sys.executable, "-m", "rabic_cli.main"]
-    emu_cmd = [
-        *rabic,
+    emu_cmd = rabic_argv(
         "emulator",
         "--model",
         scenario.model,
@@ -98,9 +89,8 @@ def run_lockstep_pair(
         str(steps),
         "--log",
         str(robot_log),
-    ]
-    ctl_cmd = [
-        *rabic,
+    )
+    ctl_cmd = rabic_argv(
         "controller",
         "--robot",
         scenario.model,
@@ -113,34 +103,76 @@ def run_lockstep_pair(
         "--log",
         str(ctrl_log),
         "--scenario-start",
-    ]
+    )
     if opts.no_obstacle:
         emu_cmd.append("--no-obstacle")
     if opts.params_file:
         ctl_cmd += ["--params", opts.params_file]
     t0 = time.perf_counter()
-    emu = subprocess.Popen(emulator.argv(emu_cmd, zargs))
+    emu = Child("emulator", emulator.argv(emu_cmd, zargs)).start()
+    ctl = Child("controller", controller.argv(ctl_cmd, zargs))
     try:
-        ctl = subprocess.Popen(controller.argv(ctl_cmd, zargs))
-        try:
-            rc_ctl = ctl.wait(timeout=timeout_s)
-        finally:
-            if ctl.poll() is None:
-                ctl.terminate()
-                ctl.wait(timeout=10)
-        rc_emu = emu.wait(timeout=30)
+        ctl.start()
+        rc_ctl = ctl.wait(timeout_s)
+        rc_emu = emu.wait(30.0)
     finally:
-        if emu.poll() is None:
-            emu.terminate()
-            emu.wait(timeout=10)
+        stop_all([emu, ctl])
     wall = time.perf_counter() - t0
     if rc_ctl != 0 or rc_emu != 0:
         raise RuntimeError(f"lock-step run failed: controller exit {rc_ctl}, emulator exit {rc_emu}")
     return robot_log, ctrl_log, wall
 
 
+class RobotSideLog:
+    """The robot side of a lock-step log: states 0..steps-1 and the scene every
+    :data:`~rabic_scenarios.runlog.SCENE_DECIMATION` ticks (the emulator's ``--log``; a
+    :data:`robot_runtime.loop.TickHook`)."""
+
+    def __init__(self, backend: Any, steps: int, dof: int) -> None:
+        self.backend = backend
+        self.log = RunLog(steps=steps, dof=dof, n_terms=1)
+
+    def __call__(self, seq: int, state: RobotState) -> None:
+        if seq < self.log.steps:
+            self.log.record_state(seq, state)
+            if seq % SCENE_DECIMATION == 0:
+                self.log.scene.append(self.backend.scene_observation())
+
+    def save(self, path: str | Path) -> None:
+        """Write :data:`ROBOT_FIELDS` and the scene observations (JSON) to an .npz file."""
+        arrays: dict[str, Any] = {name: getattr(self.log, name) for name in ROBOT_FIELDS}
+        arrays["scene"] = np.array(json.dumps(self.log.scene, default=_jsonable))
+        np.savez(path, **arrays)
+
+
+class ControllerSideLog:
+    """The controller side of a lock-step log: the controller's signals at every state
+    0..steps-1 (the controller's ``--log``; a :data:`controller_service.node.StateHook`)."""
+
+    def __init__(self, steps: int, dof: int, n_terms: int) -> None:
+        self.log = RunLog(steps=steps, dof=dof, n_terms=n_terms)
+
+    def __call__(self, msg: StateMsg, ctrl: Any) -> None:
+        k = msg.state.tick
+        if k < self.log.steps:
+            self.log.record_controller(k, ctrl)
+
+    def save(self, path: str | Path) -> None:
+        """Write :data:`CONTROLLER_FIELDS` to an .npz file."""
+        np.savez(path, **{name: getattr(self.log, name) for name in CONTROLLER_FIELDS})
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(type(v).__name__)
+
+
 def merge_logs(robot_log: Path, ctrl_log: Path, steps: int, dof: int, n_terms: int) -> RunLog:
-    """One :class:`RunLog` from the two sides' logs."""
+    """One :class:`RunLog` from the two sides' logs (:class:`RobotSideLog`,
+    :class:`ControllerSideLog`)."""
     log = RunLog(steps=steps, dof=dof, n_terms=n_terms)
     with np.load(robot_log) as r:
         for name in ROBOT_FIELDS:

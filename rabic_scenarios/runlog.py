@@ -22,8 +22,19 @@ STATE_FIELDS = {
     "tau_measured": "tau_measured_Nm",
     "tau_ext": "tau_ext_Nm",
 }
+# log field <- controller signal (Controller.signals(); θr is θd for a controller without one)
 CONTROLLER_FIELDS = {"tau_cmd": "tau", "theta_d": "theta_d", "theta_r": "theta_r"}
 RABIC_FIELDS = {"xi1": "xi1", "xi2": "xi2", "z": "z", "psi_hat": "psi_hat", "phi_hat": "phi_hat"}
+
+
+def controller_buffers(ctrl: Any) -> dict[str, np.ndarray]:
+    """The controller's buffers by log field: :data:`CONTROLLER_FIELDS`, and the
+    :data:`RABIC_FIELDS` the controller has."""
+    sig = ctrl.signals()
+    out = {name: sig[signal] for name, signal in CONTROLLER_FIELDS.items() if signal in sig}
+    out.setdefault("theta_r", sig["theta_d"])
+    out.update({name: sig[signal] for name, signal in RABIC_FIELDS.items() if signal in sig})
+    return out
 
 
 def _owner(a: np.ndarray) -> np.ndarray | None:
@@ -79,9 +90,11 @@ class BufferLog:
         for src, store in self.pairs:
             store[k] = src
 
-    def still_bound(self, obj: Any, attrs: dict[str, str]) -> bool:
-        """Whether ``obj.<attr>`` are still the buffers this log copies."""
-        return all(getattr(obj, a) is self.buffers[n] for n, a in attrs.items())
+    def still_bound(self, buffers: dict[str, np.ndarray]) -> bool:
+        """Whether ``buffers`` are still the arrays this log copies."""
+        return buffers.keys() == self.buffers.keys() and all(
+            buffers[n] is self.buffers[n] for n in self.buffers
+        )
 
 
 @dataclass
@@ -117,7 +130,6 @@ class RunLog:
     _state_obj: RobotState | None = field(default=None, init=False, repr=False)
     _ctrl_log: BufferLog | None = field(default=None, init=False, repr=False)
     _ctrl_obj: Any = field(default=None, init=False, repr=False)
-    _ctrl_attrs: dict[str, str] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         s, d = self.steps, self.dof
@@ -149,19 +161,15 @@ class RunLog:
         """
         self._state_log = BufferLog(self.steps, {n: getattr(state, a) for n, a in STATE_FIELDS.items()})
         self._state_obj = state
-        attrs = dict(CONTROLLER_FIELDS)
-        if ctrl.kind == "rabic":
-            attrs.update(RABIC_FIELDS)
-        self._ctrl_log = BufferLog(self.steps, {n: getattr(ctrl, a) for n, a in attrs.items()})
+        self._ctrl_log = BufferLog(self.steps, controller_buffers(ctrl))
         self._ctrl_obj = ctrl
-        self._ctrl_attrs = attrs
         for log in (self._state_log, self._ctrl_log):
             for name, view in log.views.items():
                 setattr(self, name, view)
 
     def check_attached(self) -> None:
         """Raise if an attached controller replaced one of its buffers (its log would be stale)."""
-        if self._ctrl_log is not None and not self._ctrl_log.still_bound(self._ctrl_obj, self._ctrl_attrs):
+        if self._ctrl_log is not None and not self._ctrl_log.still_bound(controller_buffers(self._ctrl_obj)):
             raise RuntimeError("the controller replaced a logged buffer during the run")
 
     def record_state(self, k: int, state: RobotState) -> None:
@@ -185,15 +193,8 @@ class RunLog:
             for src, store in self._ctrl_log.pairs:
                 store[k] = src
             return
-        self.tau_cmd[k] = ctrl.tau
-        self.theta_d[k] = ctrl.theta_d
-        self.theta_r[k] = ctrl.theta_r
-        if ctrl.kind == "rabic":
-            self.xi1[k] = ctrl.xi1
-            self.xi2[k] = ctrl.xi2
-            self.z[k] = ctrl.z
-            self.psi_hat[k] = ctrl.psi_hat
-            self.phi_hat[k] = ctrl.phi_hat
+        for name, buf in controller_buffers(ctrl).items():
+            getattr(self, name)[k] = buf
 
     def trim(self, n: int) -> None:
         """Keep only the first n rows (a run that stopped early)."""

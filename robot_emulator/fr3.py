@@ -78,9 +78,8 @@ class FR3Emulator(MujocoRobot):
         )
         if not (math.isfinite(friction_compensation) and 0.0 <= friction_compensation <= 1.0):
             raise ParameterError("friction_compensation", f"got {friction_compensation!r}", "0 <= c <= 1")
-        self.scene_params = params
         self.friction_compensation = float(friction_compensation)
-        super().__init__(fr3_scene_xml(params, no_obstacle=skip), spec)
+        super().__init__(fr3_scene_xml(params, no_obstacle=skip), spec, params)
 
     def _bind(self) -> None:
         """Apply the friction compensation to the compiled model (before the first reset)."""

@@ -124,9 +124,23 @@ def _gather(view: FloatArray | None, buffer: FloatArray, idx: NDArray[np.intp], 
 
 
 def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
+    """The id of ``name``; a missing name is an error that lists the names of that kind."""
     i = int(mujoco.mj_name2id(model, obj, name))
     if i < 0:
-        raise ParameterError("name", f"no {obj.name} named {name!r}", "a name in the model")
+        counts = {
+            mujoco.mjtObj.mjOBJ_JOINT: model.njnt,
+            mujoco.mjtObj.mjOBJ_ACTUATOR: model.nu,
+            mujoco.mjtObj.mjOBJ_BODY: model.nbody,
+            mujoco.mjtObj.mjOBJ_SITE: model.nsite,
+            mujoco.mjtObj.mjOBJ_GEOM: model.ngeom,
+        }
+        names = [mujoco.mj_id2name(model, obj, k) for k in range(counts.get(obj, 0))]
+        kind = obj.name.removeprefix("mjOBJ_").lower()
+        raise ParameterError(
+            "name",
+            f"no {kind} named {name!r} in the model",
+            ", ".join(repr(n) for n in names if n) or f"(the model has no named {kind})",
+        )
     return i
 
 
@@ -138,23 +152,35 @@ class MujocoRobot:
     :meth:`_map_external` (generalized contact force to command-joint torque).
     """
 
-    def __init__(self, xml: str, spec: RobotSpec) -> None:
+    def __init__(self, xml: str, spec: RobotSpec, scene_params: Any = None) -> None:
         """Compile the model and set up buffers.
 
         Args:
             xml: complete MJCF text (dense Jacobian, 1 ms timestep).
             spec: joint order, limits and options.
+            scene_params: the scene's parameters (a dataclass), reported by :meth:`describe`.
         """
         self._spec = spec
         self._xml = xml
+        self.scene_params = scene_params
         m = mujoco.MjModel.from_xml_string(xml)
         self._m = m
         self._d = mujoco.MjData(m)
         self._grav_data = mujoco.MjData(m)  # scratch for g(q): qvel, cvel, cdof_dot stay zero
         self.dof = len(spec.joint_names)
-        dt = float(m.opt.timestep)
-        self._dt = dt
+        self._dt = float(m.opt.timestep)
+        self._index_joints()
+        self._index_contacts()
+        self._state_buffers()
+        self._views()
+        self._meta = self._describe_robot()
+        self._bind()
+        self.reset()
 
+    def _index_joints(self) -> None:
+        """qpos/qvel addresses of the commanded joints (command order), their actuators
+        (ids 0..dof-1), and which joints get gravity compensation."""
+        m, spec = self._m, self._spec
         jids = [_id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in spec.joint_names]
         self._qadr = np.array([m.jnt_qposadr[j] for j in jids], dtype=np.intp)
         self._vadr = np.array([m.jnt_dofadr[j] for j in jids], dtype=np.intp)
@@ -168,7 +194,11 @@ class MujocoRobot:
             self._grav_mask = self._ones  # identity: lets _gravity skip the multiply
         self._cmd_rows = np.arange(self.dof)
 
-        root = _id(m, mujoco.mjtObj.mjOBJ_BODY, spec.robot_root_body)
+    def _index_contacts(self) -> None:
+        """Which geoms are the robot's, the floor and the obstacle: the contact forces read
+        after each step (:class:`~robot_emulator.contact.ContactForces`)."""
+        m = self._m
+        root = _id(m, mujoco.mjtObj.mjOBJ_BODY, self._spec.robot_root_body)
         self._robot_bodies = frozenset(_subtree(m, root))
         robot_geoms = np.array([int(b) in self._robot_bodies for b in m.geom_bodyid], dtype=bool)
         floor = np.zeros(m.ngeom, dtype=bool)
@@ -180,12 +210,23 @@ class MujocoRobot:
         self._obstacle = obstacle if obstacle >= 0 else None
         tracked = np.asarray(m.geom_bodyid) == obstacle if obstacle >= 0 else None
         self._contacts = ContactForces(m, robot_geoms, floor, tracked)
+        self._obstacle_pos0 = np.zeros(3)
+        self._obstacle_disp = np.zeros(3)
+        self._obstacle_min_half_m = 0.0
+        self._obstacle_z_min_m = 0.0  # "on its support" while its centre stays above
+        if self._obstacle is not None:
+            g = int(m.body_geomadr[self._obstacle])
+            self._obstacle_min_half_m = float(np.min(m.geom_size[g]))
 
-        # Per-step buffers. The state's joint arrays are the rows of one (5, dof) array
-        # (q, dq, tau_cmd, tau_measured, tau_ext: a logger copies them in one go); the applied
-        # and the measured torque are written straight into theirs (a rejected command
-        # raises before either is touched).
-        n = self.dof
+    def _state_buffers(self) -> None:
+        """The state and the per-step buffers.
+
+        The state's joint arrays are the rows of one (5, dof) array (q, dq, tau_cmd,
+        tau_measured, tau_ext: a logger copies them in one go); the applied and the measured
+        torque are written straight into theirs (a rejected command raises before either is
+        touched).
+        """
+        spec, n, nv = self._spec, self.dof, self._m.nv
         rows = np.zeros((5, n))
         self._state = RobotState(
             dof=n,
@@ -198,15 +239,30 @@ class MujocoRobot:
         self._limiter = TorqueLimiter(
             np.array(spec.tau_max_Nm),
             np.array(spec.tau_rate_max_Nm_per_s),
-            dt,
+            self._dt,
             last_Nm=self._state.tau_cmd_Nm,
         )
-        self._alpha = 1.0 - math.exp(-2.0 * math.pi * spec.tau_ext_cutoff_Hz * dt)
+        self._alpha = 1.0 - math.exp(-2.0 * math.pi * spec.tau_ext_cutoff_Hz * self._dt)
         self._decay = 1.0 - self._alpha
         self._neg_alpha = -self._alpha
+        self._tau_cmd = self._state.tau_cmd_Nm  # also the limiter's last_Nm
+        self._tau_meas = self._state.tau_measured_Nm
+        self._grav = np.zeros(n)
+        self._ext_raw = np.zeros(n)
+        self._ext_tmp = np.zeros(n)
+        self._ext_zero = True  # tau_ext is all zero: its decay can be skipped
+        self._rne = np.zeros(nv)
+        self._rne_view = _joint_view(self._rne, self._vadr)
+        self._qfrc_view = _joint_view(self._contacts.qfrc_env, self._vadr)
+        self._brake_rhs = np.zeros((n, nv))
+        self._brake_rhs[self._cmd_rows, self._vadr] = 1.0
+        self._brake_sol = np.zeros((n, nv))
+        self._brake_D = np.zeros(n)
 
-        # Fixed-size views into MjData (its buffers never move).
-        d = self._d
+    def _views(self) -> None:
+        """Fixed-size views into MjData (its buffers never move): control, the gravity
+        scratch's inputs, the commanded joints, and the flange pose in the arm base."""
+        m, d, spec = self._m, self._d, self._spec
         self._ctrl = d.ctrl
         gd = self._grav_data
         self._grav_copies = ((gd.cinert, d.cinert), (gd.cdof, d.cdof))  # (scratch, live) pairs
@@ -218,28 +274,6 @@ class MujocoRobot:
         self._p0 = d.xpos[self._arm_base]
         self._Rs = d.site_xmat[site].reshape(3, 3)
         self._ps = d.site_xpos[site]
-
-        self._obstacle_pos0 = np.zeros(3)
-        self._obstacle_disp = np.zeros(3)
-        self._obstacle_min_half_m = 0.0
-        self._obstacle_z_min_m = 0.0  # "on its support" while its centre stays above
-        if self._obstacle is not None:
-            g = int(m.body_geomadr[self._obstacle])
-            self._obstacle_min_half_m = float(np.min(m.geom_size[g]))
-
-        self._tau_cmd = self._state.tau_cmd_Nm  # also the limiter's applied_Nm
-        self._tau_meas = self._state.tau_measured_Nm
-        self._grav = np.zeros(n)
-        self._ext_raw = np.zeros(n)
-        self._ext_tmp = np.zeros(n)
-        self._ext_zero = True  # tau_ext is all zero: its decay can be skipped
-        self._rne = np.zeros(m.nv)
-        self._rne_view = _joint_view(self._rne, self._vadr)
-        self._qfrc_view = _joint_view(self._contacts.qfrc_env, self._vadr)
-        self._brake_rhs = np.zeros((n, m.nv))
-        self._brake_rhs[self._cmd_rows, self._vadr] = 1.0
-        self._brake_sol = np.zeros((n, m.nv))
-        self._brake_D = np.zeros(n)
         # flange pose in the arm base: R0ᵀ [Rs | ps − p0] in one product, into the top 3 rows
         # of the column-major 4x4 pose_ee
         self._pose_rhs = np.zeros((3, 4))
@@ -251,7 +285,10 @@ class MujocoRobot:
         # an arm base welded to the world at the origin, unrotated: pose = [Rs | ps] itself
         self._base_is_world = False
 
-        self._meta = RobotMeta(
+    def _describe_robot(self) -> RobotMeta:
+        """The ``meta`` the robot serves."""
+        spec = self._spec
+        return RobotMeta(
             robot_id=spec.robot_id,
             model=spec.model_name,
             joint_names=spec.joint_names,
@@ -260,13 +297,11 @@ class MujocoRobot:
             q_min_rad=spec.q_min_rad,
             q_max_rad=spec.q_max_rad,
             dq_max_rad_per_s=spec.dq_max_rad_per_s,
-            period_ns=round(dt * 1e9),
+            period_ns=round(self._dt * 1e9),
             gravity_compensated=self._any_grav,
-            model_hash=model_hash(xml),
+            model_hash=model_hash(self._xml),
             scene=spec.scene_name,
         )
-        self._bind()
-        self.reset()
 
     # ----------------------------------------------------------------- properties
 
@@ -392,7 +427,7 @@ class MujocoRobot:
 
     def describe(self) -> dict[str, Any]:
         """What a run's metrics should record about the robot and its scene."""
-        params = getattr(self, "scene_params", None)
+        params = self.scene_params
         out: dict[str, Any] = {
             "gravity_compensated_joints": [
                 name

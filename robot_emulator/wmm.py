@@ -117,11 +117,10 @@ class WMMEmulator(MujocoRobot):
             tau_ext_cutoff_Hz=tau_ext_cutoff_Hz,
             brake_gain=brake_gain,
         )
-        self.scene_params = params
         self._r = params.wheel_radius_m
         self._b = params.half_track_m
         self._arm_mask = np.array((0.0, 0.0) + (1.0,) * 7)
-        super().__init__(wmm_scene_xml(params, no_obstacle=skip), spec)
+        super().__init__(wmm_scene_xml(params, no_obstacle=skip), spec, params)
 
     def _bind(self) -> None:
         m = self._m

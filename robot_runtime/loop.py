@@ -11,29 +11,21 @@ command, so a run over Zenoh is deterministic.
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import logging
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from rabic_contract.clock import wait_until
-from rabic_contract.messages import REFLEX_ESTOP, HealthMsg
+from rabic_contract.messages import HealthMsg
 from rabic_contract.ratelog import RateLimitedLog
-from rabic_contract.robot import (
-    MODE_ESTOP,
-    MODE_IDLE,
-    MODE_MOVE,
-    MODE_REFLEX,
-    RobotBackend,
-    RobotState,
-)
-from rabic_contract.rt import CpuLatencyRequest, lock_memory, make_process_realtime, pin_process
+from rabic_contract.robot import MODE_IDLE, RobotBackend, RobotState
+from rabic_contract.rt import RealtimeConfig, RealtimeScope
 from robot_runtime.endpoint import RobotEndpoint, Stopped
+from robot_runtime.safety import SafeStop
 
 log = logging.getLogger("rabic.robot")
 
@@ -51,8 +43,7 @@ class LoopConfig:
         margin_ns: the command deadline is ``period − margin_ns`` after the state [ns].
         spin_ns: busy-wait this long before each tick instead of sleeping [ns].
         health_every: publish health every this many ticks (100 = 10 Hz).
-        rt: SCHED_FIFO for the loop thread and locked memory, where permitted.
-        rt_cpus: pin the loop thread to these CPUs (empty: no pinning).
+        rt: the process's real-time settings (SCHED_FIFO, pinning, locked memory).
     """
 
     realtime: bool = True
@@ -60,18 +51,20 @@ class LoopConfig:
     margin_ns: int = 100_000
     spin_ns: int = 100_000
     health_every: int = 100
-    rt: bool = False
-    rt_cpus: frozenset[int] = frozenset()
-
-
-def lower_timer_slack() -> None:
-    """Ask Linux for 1 µs timer slack (default 50 µs), so short sleeps end on time."""
-    with contextlib.suppress(OSError):
-        ctypes.CDLL("libc.so.6").prctl(29, 1000, 0, 0, 0)  # PR_SET_TIMERSLACK
+    rt: RealtimeConfig = field(default_factory=RealtimeConfig)
 
 
 class RobotLoop:
-    """Runs a :class:`RobotBackend` behind a :class:`RobotEndpoint`."""
+    """Runs a :class:`RobotBackend` behind a :class:`RobotEndpoint`.
+
+    Attributes:
+        seq: seq of the next state published.
+        handled: commands applied.
+        driven: the lease holder has sent its first valid command (idle before).
+        overruns, skipped_ticks: times the loop fell a whole period behind (e.g. frozen by
+            SIGSTOP), and the ticks it skipped then.
+        last_health: the last health message published.
+    """
 
     def __init__(
         self,
@@ -87,50 +80,137 @@ class RobotLoop:
         self.cfg = cfg
         self.on_restart = on_restart
         self.on_tick = on_tick
+        self.safety = SafeStop(endpoint)
         self.seq = 0
-        self.estop = False
         self.stopped = False
         self.last_health: HealthMsg | None = None
         self.handled = 0
-        self.driven = False  # the lease holder has sent its first valid command
+        self.driven = False
         self.overruns = 0
         self.skipped_ticks = 0
         self._rlog = RateLimitedLog(log, period_s=5.0)
         self._last_tau = np.zeros(backend.meta.dof)
         self._zero = np.zeros(backend.meta.dof)
+        self._t_next = 0
+        self._period_ns = backend.meta.period_ns
 
     @property
     def mode(self) -> str:
         """The robot mode now."""
-        if self.estop:
-            return MODE_ESTOP
-        if self.endpoint.monitor.reflex:
-            return MODE_REFLEX
-        return MODE_MOVE if self.driven and self.endpoint.lease.holder else MODE_IDLE
+        return self.safety.mode(self.driven and bool(self.endpoint.lease.holder))
 
     def stop(self) -> None:
         """Ask the loop to end (from another thread or a signal handler)."""
         self.stopped = True
         self.endpoint.stop()
 
-    def _controls(self, tick: int) -> None:
-        estop, recover, restart = self.endpoint.flags.take()
+    def run(self) -> int:
+        """Run until stopped or ``steps`` commands; returns the number of commands handled."""
+        cfg = self.cfg
+        old_switch = sys.getswitchinterval()
+        with RealtimeScope(cfg.rt, "robot loop", log):
+            sys.setswitchinterval(1e-4)  # the command thread must not wait 5 ms for the GIL
+            state = self.backend.state()
+            self._t_next = time.monotonic_ns()
+            self.handled = 0
+            try:
+                while not self.stopped and (cfg.steps is None or self.handled < cfg.steps):
+                    state = self._tick(state)
+            except Stopped:
+                pass  # stopped while waiting for a command
+            finally:
+                sys.setswitchinterval(old_switch)
+        return self.handled
+
+    def _tick(self, state: RobotState) -> RobotState:
+        """One period: publish state ``seq``, get its torque, apply it; returns the new state.
+
+        Raises:
+            Stopped: :meth:`stop` was called while waiting for the command.
+        """
+        cfg, ep, mon = self.cfg, self.endpoint, self.endpoint.monitor
+        seq = self.seq
+        if cfg.realtime:
+            mon.add_jitter(wait_until(self._t_next, cfg.spin_ns))
+        self._label(state)
+        if self.on_tick is not None:
+            self.on_tick(seq, state)
+        tau = self._torque(seq, state)
+        self._controls(state.tick)
+        state = self.backend.brake() if tau is None or self.safety.active else self.backend.step(tau)
+        self.seq = seq + 1
+        self._advance_clock()
+        if not ep.lease.holder:
+            self.driven = False
+        if seq % cfg.health_every == 0:
+            self.last_health = self.safety.publish_health(state.tick, self.mode)
+        return state
+
+    def _label(self, state: RobotState) -> None:
+        """The mode, reflex and success-rate fields of the state about to be published."""
         mon = self.endpoint.monitor
-        if estop and not self.estop:
-            self.estop = True
-            mon.trip(REFLEX_ESTOP, tick)
-            log.warning("e-stop at tick %d: safe stop until recover", tick)
-        if recover and (self.estop or mon.reflex):
-            self.estop = False
-            mon.recover()
+        state.mode = self.mode
+        state.reflex = mon.reflex
+        state.success_rate = mon.success_rate
+
+    def _torque(self, seq: int, state: RobotState) -> np.ndarray | None:
+        """Publish state ``seq`` and return the torque for the next period.
+
+        In the safe stop nothing is applied or counted (None: brake); with nobody holding
+        the lease (real time) the robot holds itself under gravity compensation (zero);
+        else the command answering the state, or the last torque on a miss.
+
+        Raises:
+            Stopped: :meth:`stop` was called while waiting.
+        """
+        cfg, ep = self.cfg, self.endpoint
+        safe_stop = self.safety.active
+        unheld = state.mode == MODE_IDLE and cfg.realtime and not ep.lease.holder
+        # quiet from the start: a late command for an older state arriving between the
+        # publication and close_window is not counted as stale in a safe stop
+        t_send = ep.publish_state(state, seq, quiet=safe_stop or unheld)
+        if safe_stop:
+            ep.close_window(seq, quiet=True)
+            return None
+        if unheld:
+            ep.close_window(seq, quiet=True)
+            return self._zero
+        deadline = self._t_next + self._period_ns - cfg.margin_ns
+        if self._wait(seq, state, t_send, deadline) is None and self.stopped:
+            raise Stopped("stop requested")
+        return self._last_tau
+
+    def _advance_clock(self) -> None:
+        """Next tick on the absolute grid; a loop frozen for a period or more (e.g. SIGSTOP)
+        skips the ticks it missed instead of bursting through them."""
+        period = self._period_ns
+        self._t_next += period
+        if not self.cfg.realtime:
+            return
+        behind = time.monotonic_ns() - self._t_next
+        if behind > period:
+            self.endpoint.monitor.add_jitter(behind)  # the lateness the skip hides from the next tick
+            skipped = behind // period
+            self._t_next += skipped * period
+            self.overruns += 1
+            self.skipped_ticks += skipped
+            self._rlog.warning("overrun", "robot loop %d ticks behind: skipped", skipped)
+
+    def _controls(self, tick: int) -> None:
+        """Apply the control verbs received since the last tick."""
+        safety = self.safety
+        req = safety.take()
+        if req.estop:
+            safety.enter_estop(tick, "safe stop until recover")
+        if req.recover and safety.active:
+            safety.leave()
             self.driven = False  # idle until the holder's next valid command
             self._last_tau[:] = 0.0
             log.info("recovered at tick %d", tick)
-        if restart:
+        if req.restart:
             if self.on_restart is not None:
                 self.on_restart()
-            mon.reset()
-            self.estop = False
+            safety.restart_counters(keep_reflex=False)
             self._last_tau[:] = 0.0
             log.info("scenario restarted")
 
@@ -170,82 +250,3 @@ class RobotLoop:
                 state.tick,
             )
         return False
-
-    def run(self) -> int:
-        """Run until stopped or ``steps`` commands; returns the number of commands handled."""
-        cfg = self.cfg
-        ep, mon, backend = self.endpoint, self.endpoint.monitor, self.backend
-        period = backend.meta.period_ns
-        realtime = cfg.realtime
-        lower_timer_slack()
-        latency = None
-        if cfg.rt:
-            if cfg.rt_cpus:
-                pin_process(set(cfg.rt_cpus))
-            latency = CpuLatencyRequest()
-            n = make_process_realtime()
-            locked = lock_memory()
-            log.info(
-                "real time: SCHED_FIFO on %d threads, memory locked: %s, 0 µs CPU latency: %s, CPUs %s",
-                n,
-                locked,
-                latency.active,
-                sorted(cfg.rt_cpus) or "any",
-            )
-        old_switch = sys.getswitchinterval()
-        sys.setswitchinterval(1e-4)  # the command thread must not wait 5 ms for the GIL
-        state = backend.state()
-        t_next = time.monotonic_ns()
-        self.handled = 0
-        try:
-            while not self.stopped and (cfg.steps is None or self.handled < cfg.steps):
-                seq = self.seq
-                if realtime:
-                    mon.add_jitter(wait_until(t_next, cfg.spin_ns))
-                state.mode = self.mode
-                state.reflex = mon.reflex
-                state.success_rate = mon.success_rate
-                if self.on_tick is not None:
-                    self.on_tick(seq, state)
-                mode = state.mode
-                safe_stop = mode in (MODE_ESTOP, MODE_REFLEX)  # nothing applied, nothing counted
-                unheld = mode == MODE_IDLE and realtime and not ep.lease.holder  # nobody drives
-                # quiet from the start: a late command for an older state arriving between
-                # the publication and close_window is not counted as stale in a safe stop
-                t_send = ep.publish_state(state, seq, quiet=safe_stop or unheld)
-                tau: np.ndarray | None = None
-                if safe_stop:
-                    ep.close_window(seq, quiet=True)
-                elif unheld:
-                    ep.close_window(seq, quiet=True)  # hold under gravity compensation
-                    tau = self._zero
-                else:
-                    got = self._wait(seq, state, t_send, t_next + period - cfg.margin_ns)
-                    if got is None and self.stopped:
-                        break
-                    tau = self._last_tau
-                self._controls(state.tick)
-                state = backend.brake() if tau is None or self.estop or mon.reflex else backend.step(tau)
-                self.seq = seq + 1
-                t_next += period
-                if realtime:
-                    behind = time.monotonic_ns() - t_next
-                    if behind > period:  # frozen (e.g. SIGSTOP): skip, do not burst
-                        mon.add_jitter(behind)  # the lateness the skip hides from the next tick
-                        skipped = behind // period
-                        t_next += skipped * period
-                        self.overruns += 1
-                        self.skipped_ticks += skipped
-                        self._rlog.warning("overrun", "robot loop %d ticks behind: skipped", skipped)
-                if not ep.lease.holder:
-                    self.driven = False
-                if seq % cfg.health_every == 0:
-                    if ep.lease.expire(time.monotonic_ns()):
-                        log.warning("lease lapsed: no command for %.1f s", ep.lease.timeout_ns * 1e-9)
-                    self.last_health = ep.health(state.tick, self.mode)
-                    ep.publish_health(self.last_health)
-        finally:
-            sys.setswitchinterval(old_switch)
-            if latency is not None:
-                latency.close()
-        return self.handled

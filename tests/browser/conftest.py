@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import Browser, Page, ViewportSize, sync_playwright
 
-from rabic_cli.bench_dashboard import CHROMIUM, CHROMIUM_ARGS
+from dashboard.headless import CHROMIUM, CHROMIUM_ARGS
 from tests.integration.conftest import Proc, free_port, hub, spawn, wait_for, zsession
 
 __all__ = ["Proc", "free_port", "hub", "spawn", "wait_for", "zsession"]

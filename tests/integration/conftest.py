@@ -7,30 +7,21 @@ closed. Wait on events with :func:`wait_for`, never on bare sleeps.
 
 from __future__ import annotations
 
-import contextlib
-import os
-import signal
-import socket
+import re
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pytest
 import zenoh
 
+from rabic_contract.proc import Child, free_port, rabic_argv
 from rabic_contract.zenoh_config import ZenohOptions, open_session
 
-
-def free_port() -> int:
-    """A free TCP port on loopback."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+__all__ = ["free_port"]
 
 
 def wait_for(pred: Callable[[], Any], timeout_s: float, what: str, poll_s: float = 0.01) -> Any:
@@ -45,49 +36,19 @@ def wait_for(pred: Callable[[], Any], timeout_s: float, what: str, poll_s: float
         time.sleep(poll_s)
 
 
-@dataclass
-class Proc:
-    """A started `rabic` process and its captured output."""
+class Proc(Child):
+    """A started process (rabic's :class:`~rabic_contract.proc.Child`) with its output in a
+    log file, plus what the tests use of it."""
 
-    name: str
-    popen: subprocess.Popen[str]
-    log_path: Path
-    lines: list[str] = field(default_factory=list)
-
-    def output(self) -> str:
-        """Everything it printed so far (stdout and stderr)."""
-        return self.log_path.read_text(errors="replace")
+    @property
+    def popen(self) -> subprocess.Popen[bytes]:
+        """The running process."""
+        assert self.proc is not None, f"{self.name} was not started"
+        return self.proc
 
     def wait_output(self, text: str, timeout_s: float = 20.0) -> None:
-        """Wait until ``text`` appears in its output."""
-        wait_for(
-            lambda: text in self.output() or self.popen.poll() is not None,
-            timeout_s,
-            f"{self.name}: {text!r}",
-        )
-        if text not in self.output():
-            raise AssertionError(
-                f"{self.name} exited ({self.popen.returncode}) before printing {text!r}:\n{self.output()}"
-            )
-
-    def signal(self, sig: int) -> None:
-        """Send a signal."""
-        if self.popen.poll() is None:
-            self.popen.send_signal(sig)
-
-    def stop(self, timeout_s: float = 10.0) -> int:
-        """SIGTERM and wait (SIGKILL after ``timeout_s``); returns the exit code."""
-        p = self.popen
-        if p.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(p.pid, signal.SIGCONT)  # a SIGSTOPped process cannot handle SIGTERM
-            p.send_signal(signal.SIGTERM)
-            try:
-                p.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=timeout_s)
-        return int(p.returncode)
+        """Wait until ``text`` appears in its output (fails if it exits first)."""
+        self.wait_for(re.escape(text), timeout_s)
 
 
 @pytest.fixture
@@ -102,18 +63,9 @@ def spawn(tmp_path: Path) -> Iterator[Callable[..., Proc]]:
     procs: list[Proc] = []
 
     def start(name: str, *args: str, env: dict[str, str] | None = None) -> Proc:
-        log_path = tmp_path / f"{name}-{len(procs)}.log"
-        fh = open(log_path, "w")  # noqa: SIM115 - closed by the child's exit
-        popen = subprocess.Popen(
-            [sys.executable, "-m", "rabic_cli.main", *args],
-            stdout=fh,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
-        )
-        fh.close()
-        proc = Proc(name, popen, log_path)
+        proc = Proc(name, rabic_argv(*args), tmp_path / f"{name}-{len(procs)}.log", env=env or {})
         procs.append(proc)
+        proc.start()
         return proc
 
     yield start

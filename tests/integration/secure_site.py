@@ -10,7 +10,6 @@ values (certificate paths, endpoints) are given on the command line (``--cfg KEY
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -154,14 +153,5 @@ def start_rabic(
     """Start ``[prefix...] python -m MODULE ARGV...`` (from the repository root) with its
     output in ``log_dir/NAME.log``. The caller stops it (:meth:`Proc.stop`), also on failure.
     """
-    log_path = log_dir / f"{name}.log"
-    with open(log_path, "w") as fh:
-        popen = subprocess.Popen(
-            [*prefix, sys.executable, "-m", module, *argv],
-            stdout=fh,
-            stderr=subprocess.STDOUT,
-            text=True,
-            cwd=REPO,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-    return Proc(name, popen, log_path)
+    proc = Proc(name, [*prefix, sys.executable, "-m", module, *argv], log_dir / f"{name}.log", cwd=REPO)
+    return proc.start()

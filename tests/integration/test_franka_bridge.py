@@ -16,7 +16,6 @@ import logging
 import math
 import re
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -78,16 +77,10 @@ def franky_sim(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Frank
     Indirect parameter: the simulator's speed (fraction of real time, default 1).
     """
     speed = float(getattr(request, "param", 1.0))
-    log_path = tmp_path / "franky-sim.log"
-    with open(log_path, "w") as fh:
-        popen = subprocess.Popen(
-            [sys.executable, "-m", "franka_bridge.sim", "--hostname", "auto", "--speed", str(speed)],
-            stdout=fh,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-    proc = Proc("franky-sim", popen, log_path)
+    argv = [sys.executable, "-m", "franka_bridge.sim", "--hostname", "auto", "--speed", str(speed)]
+    proc = Proc("franky-sim", argv, tmp_path / "franky-sim.log")
     try:
+        proc.start()
         proc.wait_output("franky-sim ready at", 120)
         m = re.search(r"franky-sim ready at (\S+)", proc.output())
         assert m is not None
@@ -144,12 +137,7 @@ def robot_ok(replies: list[Any], verb: str) -> None:
 
 
 def theta_d(t_s: np.ndarray) -> np.ndarray:
-    ev = paper_fr3_trajectory().evaluator()
-    out = np.zeros((t_s.size, 7))
-    for i, t in enumerate(t_s):
-        ev.evaluate(float(t))
-        out[i] = ev.q
-    return out
+    return paper_fr3_trajectory().positions(t_s)
 
 
 def stick_error_rad() -> np.ndarray:

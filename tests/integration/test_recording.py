@@ -34,9 +34,9 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from rabic_cli.recorder import KINDS, ReadResult, read_recording
 from rabic_contract.codec import decode_command, decode_health, decode_meta, decode_state, decode_telemetry
 from rabic_contract.keys import RobotKeys
+from rabic_recorder.recorder import KINDS, ReadResult, read_recording
 from tests.integration.conftest import Collector, Proc, wait_for
 
 pytestmark = pytest.mark.integration

@@ -117,7 +117,7 @@ def test_nothing_imports_pylibfranka_unless_a_robot_is_connected() -> None:
     code = (
         "import sys\n"
         "import franka_bridge, franka_bridge.cli, franka_bridge.bridge, franka_bridge.service\n"
-        "import franka_bridge.franka_backend, franka_bridge.bench, franka_bridge.sim\n"
+        "import franka_bridge.franka_backend, franka_bridge.sim, rabic_cli.bench.bridge\n"
         "import rabic_cli.main\n"
         "rabic_cli.main.build_parser()\n"
         "assert 'pylibfranka' not in sys.modules, 'pylibfranka imported'\n"

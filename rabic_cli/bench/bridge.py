@@ -1,6 +1,7 @@
-"""Benchmark: bridge + Zenoh + controller process vs the same controller in the bridge process.
+"""`rabic bench bridge`: the FR3 bridge + Zenoh + a controller process vs the same controller
+computed inside the bridge process.
 
-``python -m franka_bridge.bench [--seconds 20] [--json FILE]`` starts franky-sim on a free
+``rabic bench bridge [--seconds 20] [--json FILE]`` starts franky-sim on a free
 loopback address and runs, in the same run and on the same simulator:
 
 1. ``zenoh``: ``rabic bridge franka`` and ``rabic controller --scenario D`` as separate
@@ -16,33 +17,31 @@ cycles in motion), misses, the longest run of misses, robot cycles lost (the rob
 clock advanced more than 1 ms between two reads), libfranka's
 ``control_command_success_rate`` (franky-sim reports a constant 1.0), and the tracking
 error to θd. This module wires a controller to a robot in one process, so it is roof code
-(like the CLI and the scenario runner): the bridge itself never imports the controller.
+(like the scenario runner): the bridge itself never imports the controller.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import logging
 import os
-import re
-import signal
-import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from controller_service.trajectories import paper_fr3_trajectory
 from franka_bridge.config import TAU_EXT_ZERO, BridgeConfig
 from franka_bridge.record import ACTION_CODES, OUTCOME_HIT, OUTCOME_MISS, PHASE_CODES, CycleRecord
 from franka_bridge.supervisor import Action, Phase
+from rabic_cli.bench.results import write_json
+from rabic_contract.clock import summarize_us
+from rabic_contract.proc import Child, free_port, rabic_argv
 from rabic_contract.robot import RobotState
 from rabic_contract.zenoh_config import ZenohOptions
-
-log = logging.getLogger("rabic.bench")
 
 FloatArray = np.ndarray
 
@@ -83,74 +82,6 @@ class InprocCommands:
         return (tau, now) if now <= deadline_ns else None
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _rabic(*args: str) -> list[str]:
-    return [sys.executable, "-m", "rabic_cli.main", *args]
-
-
-class _Proc:
-    def __init__(self, name: str, argv: list[str], workdir: Path) -> None:
-        self.name = name
-        self.log_path = workdir / f"{name}.log"
-        with open(self.log_path, "w") as fh:
-            self.popen = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, text=True)
-
-    def output(self) -> str:
-        return self.log_path.read_text(errors="replace")
-
-    def wait_for(self, pattern: str, timeout_s: float) -> re.Match[str]:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            m = re.search(pattern, self.output())
-            if m:
-                return m
-            if self.popen.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"{self.name}: no {pattern!r} within {timeout_s} s:\n{self.output()}")
-            time.sleep(0.05)
-
-    def stop(self, timeout_s: float = 20.0) -> None:
-        p = self.popen
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-            try:
-                p.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=timeout_s)
-
-
-def _pct(a: np.ndarray) -> dict[str, float]:
-    if a.size == 0:
-        return {"count": 0}
-    p = np.percentile(a, [50, 90, 99, 99.9])
-    return {
-        "count": int(a.size),
-        "p50": round(float(p[0]), 1),
-        "p90": round(float(p[1]), 1),
-        "p99": round(float(p[2]), 1),
-        "p999": round(float(p[3]), 1),
-        "max": round(float(a.max()), 1),
-    }
-
-
-def _theta_d(t_s: np.ndarray) -> np.ndarray:
-    from controller_service.trajectories import paper_fr3_trajectory
-
-    ev = paper_fr3_trajectory().evaluator()
-    out = np.zeros((t_s.size, 7))
-    for i, t in enumerate(t_s):
-        ev.evaluate(float(t))
-        out[i] = ev.q
-    return out
-
-
 def summarize(rows: dict[str, np.ndarray]) -> dict[str, Any]:
     """The figures of one run from a cycle record's rows."""
     run = rows["phase"] == PHASE_CODES[Phase.RUN]
@@ -173,14 +104,18 @@ def summarize(rows: dict[str, np.ndarray]) -> dict[str, Any]:
     lost = int(np.clip(np.round(dt_robot / 1e-3) - 1, 0, None).sum()) if dt_robot.size else 0
     wall = (t_read[-1] - t_read[first]) * 1e-9 if len(t_read) > first else 0.0
     t_rel = robot_t - robot_t[0]
-    e = np.abs(_theta_d(t_rel[run]) - rows["q"][run]) if run.any() else np.zeros((0, 7))
+    e = (
+        np.abs(paper_fr3_trajectory().positions(t_rel[run]) - rows["q"][run])
+        if run.any()
+        else np.zeros((0, 7))
+    )
     ccsr = rows["control_command_success_rate"][run]
     return {
         "cycles_in_motion": int(run.sum()),
         "robot_time_s": round(float(robot_t[-1] - robot_t[first]), 3) if len(robot_t) > first else 0.0,
         "wall_time_s": round(float(wall), 3),
-        "round_trip_us": _pct(rtt_us),
-        "of_which_state_publish_us": _pct(publish_us),
+        "round_trip_us": summarize_us(rtt_us).as_dict(),
+        "of_which_state_publish_us": summarize_us(publish_us).as_dict(),
         "success_rate": round(hits.sum() / counted, 4) if counted else None,
         "misses": int(misses.sum()),
         "late_commands_computed": int(late.sum()),
@@ -196,30 +131,30 @@ def summarize(rows: dict[str, np.ndarray]) -> dict[str, Any]:
 
 def run_zenoh(ip: str, seconds: float, workdir: Path, extra: list[str]) -> dict[str, Any]:
     """Bridge and controller as processes over Zenoh for ``seconds`` of wall time."""
-    hub = f"tcp/127.0.0.1:{_free_port()}"
+    hub = f"tcp/127.0.0.1:{free_port()}"
     rec = workdir / "zenoh.npz"
-    bridge = _Proc(
+    bridge = Child(
         "bridge",
-        _rabic("bridge", "franka", "--robot-ip", ip, "--scene", "franky-sim", "--tau-ext", "zero",
-               "--hub", hub, "--record", str(rec), *extra),
-        workdir,
-    )  # fmt: skip
+        rabic_argv("bridge", "franka", "--robot-ip", ip, "--scene", "franky-sim", "--tau-ext", "zero",
+                   "--hub", hub, "--record", str(rec), *extra),
+        workdir / "bridge.log",
+    ).start()  # fmt: skip
     ctl = None
     try:
         bridge.wait_for("bridge ready", 60)
-        ctl = _Proc(
+        ctl = Child(
             "controller",
-            _rabic("controller", "--robot", "fr3", "--scenario", "D", "--scenario-start", "--hub", hub),
-            workdir,
-        )
+            rabic_argv("controller", "--robot", "fr3", "--scenario", "D", "--scenario-start", "--hub", hub),
+            workdir / "controller.log",
+        ).start()
         bridge.wait_for("torque control started", 60)
         time.sleep(seconds)
     finally:
         if ctl is not None:
-            ctl.stop()  # releases the lease: the bridge damps and finishes the motion
-            if bridge.popen.poll() is None:
+            ctl.stop(20.0)  # releases the lease: the bridge damps and finishes the motion
+            if bridge.alive():
                 bridge.wait_for(r"safe stop \(released\) done", 30)
-        bridge.stop()
+        bridge.stop(20.0)
     rows = dict(np.load(rec))
     out = summarize(rows)
     out["bridge_log_tail"] = bridge.output().strip().splitlines()[-1:]
@@ -237,7 +172,7 @@ def run_inproc(ip: str, seconds: float, deadline_us: float, miss_limit: int) -> 
     from robot_runtime.endpoint import RobotEndpoint
     from robot_runtime.lease import CommandLease
 
-    hub = f"tcp/127.0.0.1:{_free_port()}"
+    hub = f"tcp/127.0.0.1:{free_port()}"
     cfg = BridgeConfig(
         robot_ip=ip,
         scene="franky-sim",
@@ -259,8 +194,6 @@ def run_inproc(ip: str, seconds: float, deadline_us: float, miss_limit: int) -> 
                 time.sleep(seconds)
                 bridge.stop()
 
-            import threading
-
             threading.Thread(target=stop_later, daemon=True).start()
             try:
                 run_until_signal(bridge.run, bridge.stop, name="franka-bridge-inproc")
@@ -272,21 +205,25 @@ def run_inproc(ip: str, seconds: float, deadline_us: float, miss_limit: int) -> 
     return summarize(rows)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run both variants on one franky-sim and print the figures."""
-    p = argparse.ArgumentParser(prog="python -m franka_bridge.bench", description=__doc__.split("\n\n")[0])
-    p.add_argument("--seconds", type=float, default=20.0, help="wall time per variant [s] (default 20)")
-    p.add_argument("--deadline-us", type=float, default=600.0, help="bridge deadline [µs] (default 600)")
-    p.add_argument("--miss-limit", type=int, default=1000, help="misses before the safe stop (default 1000)")
-    p.add_argument(
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `rabic bench bridge`."""
+    parser.add_argument("--seconds", type=float, default=20.0, help="wall time per variant [s] (default 20)")
+    parser.add_argument("--deadline-us", type=float, default=600.0, help="bridge deadline [µs] (default 600)")
+    parser.add_argument(
+        "--miss-limit", type=int, default=1000, help="misses before the safe stop (default 1000)"
+    )
+    parser.add_argument(
         "--sim-speed",
         type=float,
         default=1.0,
         help="franky-sim's speed, fraction of real time (default 1; see python -m franka_bridge.sim)",
     )
-    p.add_argument("--json", help="also write the figures to this file")
-    ns = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    parser.add_argument("--json", help="also write the figures to this file")
+    parser.add_argument("--verbose", action="store_true")
+
+
+def run(ns: argparse.Namespace) -> int:
+    """Run both variants, each on a fresh franky-sim, and print the figures."""
     extra = ["--deadline-us", str(ns.deadline_us), "--miss-limit", str(ns.miss_limit)]
     results: dict[str, Any] = {
         "machine": {"cpus": os.cpu_count(), "loadavg_1m_start": round(os.getloadavg()[0], 2)},
@@ -300,11 +237,11 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="franka-bench-") as tmp:
         workdir = Path(tmp)
         for variant in ("zenoh", "inproc"):  # each on a fresh franky-sim at θd(0)
-            sim = _Proc(
+            sim = Child(
                 f"franky-sim-{variant}",
                 [sys.executable, "-m", "franka_bridge.sim", "--speed", str(ns.sim_speed)],
-                workdir,
-            )
+                workdir / f"franky-sim-{variant}.log",
+            ).start()
             try:
                 ip = sim.wait_for(r"franky-sim ready at (\S+)", 120).group(1)
                 if variant == "zenoh":
@@ -312,14 +249,7 @@ def main(argv: list[str] | None = None) -> int:
                 else:
                     results[variant] = run_inproc(ip, ns.seconds, ns.deadline_us, ns.miss_limit)
             finally:
-                sim.stop()
+                sim.stop(20.0)
     results["machine"]["loadavg_1m_end"] = round(os.getloadavg()[0], 2)
-    text = json.dumps(results, indent=2)
-    print(text)
-    if ns.json:
-        Path(ns.json).write_text(text + "\n")
+    write_json(results, ns.json)
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

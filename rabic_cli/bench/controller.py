@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
+import argparse
 import gc
-import json
 import time
-from pathlib import Path
 
 import numpy as np
 
 from controller_service.base import make_controller
 from controller_service.params import load_shipped
 from controller_service.trajectories import paper_fr3_trajectory, paper_wmm_trajectory
+from rabic_cli.bench.results import write_json
 
 SETS = {
     ("rabic", 7): ("paper_fr3_rabic", paper_fr3_trajectory),
@@ -48,7 +48,18 @@ def time_controller(params_name: str, traj_factory: object, iterations: int) -> 
     return out[iterations // 10 :]
 
 
-def run(json_path: str | None, iterations: int) -> int:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `rabic bench controller`."""
+    parser.add_argument("--json", help="write the figures to this file")
+    parser.add_argument("--iterations", type=int, default=20000)
+
+
+def run(ns: argparse.Namespace) -> int:
+    """Entry point of `rabic bench controller`."""
+    return bench(ns.json, ns.iterations)
+
+
+def bench(json_path: str | None, iterations: int) -> int:
     """Print (and optionally write) median and p99 per controller and joint count."""
     result: dict[str, dict[str, dict[str, float]]] = {"rabic": {}, "pd": {}}
     print(f"{'controller':10s} {'dof':>3s} {'median µs':>10s} {'p99 µs':>9s}")
@@ -58,5 +69,5 @@ def run(json_path: str | None, iterations: int) -> int:
         result[kind][str(dof)] = {"median_us": round(med, 2), "p99_us": round(p99, 2)}
         print(f"{kind:10s} {dof:3d} {med:10.2f} {p99:9.2f}")
     if json_path:
-        Path(json_path).write_text(json.dumps(result, indent=2) + "\n")
+        write_json(result, json_path, echo=False)  # the table above is the printout
     return 0

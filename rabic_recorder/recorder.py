@@ -1,5 +1,9 @@
 """Record every message of one robot to an MCAP file, and read such a file back.
 
+:func:`record` is `rabic record` (and the recorder of `rabic up --record`): it stops on
+SIGINT/SIGTERM (the file is then complete) or after ``duration_s``; after a SIGKILL the
+completed chunks (at most ``chunk_s`` old) stay readable.
+
 **What is recorded.** Every payload received on ``rabic/{robot}/state``, ``command``,
 ``telemetry`` and ``health``, plus the robot's ``meta`` (queried whenever its liveliness
 token appears). Each payload is written twice:
@@ -48,9 +52,11 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from rabic_contract import codec
-from rabic_contract.errors import DecodeError, RabicError
-from rabic_contract.keys import RobotKeys
+from rabic_contract.errors import DecodeError, ParameterError, RabicError
+from rabic_contract.keys import RobotKeys, validate_robot_id
+from rabic_contract.proc import run_until_signal
 from rabic_contract.ratelog import RateLimitedLog
+from rabic_contract.zenoh_config import ZenohOptions, open_session
 
 log = logging.getLogger("rabic.record")
 
@@ -535,3 +541,68 @@ def read_recording(
                 yield RecordedMessage(
                     ch[0], ch[1], ch[2], rec.log_time, rec.publish_time, rec.sequence, rec.data
                 )
+
+
+# ---------------------------------------------------------------- the service
+
+
+@dataclass(frozen=True, slots=True)
+class RecordConfig:
+    """What `rabic record` was asked to do.
+
+    Attributes:
+        robot_id: the robot whose keys are recorded.
+        out: the MCAP file to write (replaced if it exists).
+        duration_s: stop after this long [s]; None: until SIGINT/SIGTERM.
+        chunk_s: close and flush a chunk at least this often [s].
+        zenoh: how to open the session.
+    """
+
+    robot_id: str
+    out: Path
+    duration_s: float | None = None
+    chunk_s: float = 1.0
+    zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+
+    def __post_init__(self) -> None:
+        validate_robot_id(self.robot_id)
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise ParameterError("duration", f"got {self.duration_s}", "a time > 0 [s]")
+        if not 0.01 <= self.chunk_s <= 60.0:
+            raise ParameterError("chunk-seconds", f"got {self.chunk_s}", "0.01 to 60 [s]")
+
+
+def record(cfg: RecordConfig) -> int:
+    """Record until a signal or ``duration_s``; returns the exit code."""
+    cfg.out.parent.mkdir(parents=True, exist_ok=True)
+    with open_session(cfg.zenoh) as session, open(cfg.out, "wb") as fh:
+        rec = Recorder(session, cfg.robot_id, fh, chunk_s=cfg.chunk_s)
+        timer = None
+        if cfg.duration_s is not None:
+            timer = threading.Timer(cfg.duration_s, rec.stop)
+            timer.daemon = True
+            timer.start()
+
+        def announce() -> None:
+            if rec.wait_ready(10.0):
+                log.info("recording robot %r to %s (Ctrl-C stops)", cfg.robot_id, cfg.out)
+
+        threading.Thread(target=announce, daemon=True).start()
+        try:
+            stats = run_until_signal(rec.run, rec.stop, name="record")
+        finally:
+            if timer is not None:
+                timer.cancel()
+    counts = ", ".join(f"{k} {n}" for k, n in stats.received.items())
+    rejected = sum(sum(r.values()) for r in stats.rejected.values())
+    log.info(
+        "recorded %d messages to %s: %s; %d rejected by the decoders (kept raw); "
+        "seq gaps %d; sender restarts %d",
+        stats.total,
+        cfg.out,
+        counts,
+        rejected,
+        sum(stats.gaps.values()),
+        sum(stats.restarts.values()),
+    )
+    return 0

@@ -58,7 +58,7 @@ def ping(port: int, request_bytes: int, seconds: float, period_ns: int = 1_000_0
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m rabic_cli.udp_baseline echo PORT REPLY_BYTES``."""
+    """``python -m rabic_cli.bench.udp echo PORT REPLY_BYTES``."""
     p = argparse.ArgumentParser()
     p.add_argument("role", choices=("echo",))
     p.add_argument("port", type=int)

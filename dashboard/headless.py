@@ -1,0 +1,94 @@
+"""A headless browser on the dashboard: Debian's chromium driven by Playwright, for the
+benchmarks (``rabic bench loop --dashboard``, the soak) and the browser tests.
+
+Chromium is never downloaded: it is ``/usr/bin/chromium`` from Debian
+(``deploy/install-system-deps.sh``), started headless with :data:`CHROMIUM_ARGS` (without
+the background-networking flags it keeps trying to reach Google's hosts) and a fresh
+profile. WebGL then runs on SwiftShader (software rendering: ~1.5 cores while the 3D view
+draws, several seconds of shader compilation at page load).
+
+``python -m dashboard.headless URL [--seconds S]`` keeps one page open (until SIGTERM) and
+prints :data:`READY_LINE` once the page shows the robot and the controller live; a
+benchmark starts it as a child process so its CPU use can be pinned and measured apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import threading
+
+from rabic_contract.errors import RabicError
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = (
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+)
+READY_LINE = "browser page live"
+LIVE_JS = (
+    "() => { const el = document.querySelector('.rabic-status');"
+    " return el !== null && el.dataset.robot === 'live' && el.dataset.controller === 'live'; }"
+)
+"""True once the dashboard's status banner says both the robot and the controller are live."""
+
+
+class BrowserMissing(RabicError, FileNotFoundError):
+    """Debian's chromium is not installed."""
+
+
+def require_chromium() -> str:
+    """The chromium executable.
+
+    Raises:
+        BrowserMissing: it is not installed (with how to install it).
+    """
+    if not os.path.exists(CHROMIUM):
+        raise BrowserMissing(
+            f"{CHROMIUM} missing: run deploy/install-system-deps.sh (apt-get install chromium)"
+        )
+    return CHROMIUM
+
+
+def browse(url: str, seconds: float | None) -> int:
+    """Open ``url`` in headless chromium and keep it open (until SIGTERM or ``seconds``).
+
+    Prints :data:`READY_LINE` once the page shows the robot and the controller live.
+    """
+    from playwright.sync_api import sync_playwright
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(
+            executable_path=require_chromium(), headless=True, args=list(CHROMIUM_ARGS)
+        )
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.goto(url)
+            page.wait_for_function(LIVE_JS, timeout=120_000, polling=250)
+            print(READY_LINE, flush=True)
+            stop.wait(seconds)
+        finally:
+            browser.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m dashboard.headless URL [--seconds S]``."""
+    p = argparse.ArgumentParser(prog="python -m dashboard.headless", description=__doc__.split("\n\n")[0])
+    p.add_argument("url")
+    p.add_argument("--seconds", type=float, help="close after this long (default: until SIGTERM)")
+    ns = p.parse_args(argv)
+    return browse(ns.url, ns.seconds)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

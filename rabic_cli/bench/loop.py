@@ -1,0 +1,121 @@
+"""`rabic bench loop`: the real closed loop at 1 kHz with separate processes, plus a raw-UDP
+baseline measured in the same run (and, with ``--dashboard``, the same loop with a
+dashboard and a headless browser attached)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import psutil
+
+from rabic_cli.bench.results import (
+    LoopBenchConfig,
+    cpu_percent,
+    cpu_s,
+    loop_children,
+    loop_figures,
+    write_json,
+)
+from rabic_cli.bench.udp import ping
+from rabic_contract.clock import summarize_us
+from rabic_contract.proc import free_port, stop_all
+
+log = logging.getLogger("rabic.bench")
+
+STATE_BYTES = {"fr3": 659, "wmm": 803}  # encoded state size (ping)
+COMMAND_BYTES = {"fr3": 151, "wmm": 167}  # encoded command size (pong)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `rabic bench loop`."""
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--model", choices=("fr3", "wmm"), default="fr3")
+    parser.add_argument("--json", help="write the figures to this file")
+    parser.add_argument("--rt", action="store_true", help="also ask for real-time scheduling")
+    parser.add_argument("--dashboard", action="store_true", help="also run with dashboard + browser")
+    parser.add_argument("--cfg", action="append", default=[], help="zenoh KEY:VALUE for both processes")
+    parser.add_argument("--verbose", action="store_true")
+
+
+def run(ns: argparse.Namespace) -> int:
+    """Entry point of `rabic bench loop`."""
+    return bench(
+        LoopBenchConfig(
+            seconds=ns.seconds,
+            model=ns.model,
+            json_path=ns.json,
+            rt=ns.rt,
+            dashboard=ns.dashboard,
+            zenoh_cfg=tuple(ns.cfg),
+        )
+    )
+
+
+def measure_loop(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any]:
+    """One closed-loop run: emulator + controller, real time, ``cfg.seconds`` long."""
+    stats = workdir / "stats.npz"
+    children = loop_children(cfg, f"tcp/127.0.0.1:{free_port()}", stats)
+    try:
+        for c in children:
+            c.start()
+        time.sleep(2.0)  # discovery, meta, lease (the loop counts only once driven)
+        procs = {c.name: psutil.Process(c.pid) for c in children}
+        c0 = {name: cpu_s(p) for name, p in procs.items()}
+        w0 = time.monotonic()
+        time.sleep(cfg.seconds)
+        c1 = {name: cpu_s(p) for name, p in procs.items()}
+        wall = time.monotonic() - w0
+    finally:
+        stop_all(children, timeout_s=10)
+    return {
+        "seconds": cfg.seconds,
+        "model": cfg.model,
+        "rt": cfg.rt,
+        "zenoh_cfg": list(cfg.zenoh_cfg),
+        **loop_figures(stats),
+        "cpu_percent": cpu_percent(c0, c1, wall),
+    }
+
+
+def measure_udp(model: str, seconds: float) -> dict[str, Any]:
+    """The raw-UDP ping-pong with the loop's payload sizes."""
+    port = free_port()
+    echo = subprocess.Popen(
+        [sys.executable, "-m", "rabic_cli.bench.udp", "echo", str(port), str(COMMAND_BYTES[model])]
+    )
+    try:
+        time.sleep(0.5)
+        rtt = ping(port, STATE_BYTES[model], seconds)
+    finally:
+        try:
+            echo.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            echo.kill()
+            echo.wait()
+    return summarize_us(rtt).as_dict()
+
+
+def bench(cfg: LoopBenchConfig) -> int:
+    """Print and optionally write the figures."""
+    with tempfile.TemporaryDirectory(prefix="rabic-bench-") as tmp:
+        result = measure_loop(cfg, Path(tmp))
+    udp = measure_udp(cfg.model, min(cfg.seconds, 20.0))
+    result["udp_baseline_rtt_us"] = udp
+    result["rtt_p50_ratio_vs_udp"] = round(result["rtt_us"]["p50"] / udp["p50"], 2) if udp["p50"] else None
+    if cfg.dashboard:
+        from rabic_cli.bench.dashboard import measure_with_dashboard
+
+        with tempfile.TemporaryDirectory(prefix="rabic-bench-") as tmp:
+            result = {
+                "without_dashboard": result,
+                "with_dashboard": measure_with_dashboard(cfg, Path(tmp)),
+            }
+    write_json(result, cfg.json_path)
+    return 0
