@@ -1,4 +1,5 @@
-"""`rabic up`: emulator, controller (and dashboard) as separate processes, one summary."""
+"""`rabic up`: emulator, controller (and dashboard, Foxglove server, recorder) as separate
+processes, one summary."""
 
 from __future__ import annotations
 
@@ -50,6 +51,8 @@ class UpConfig:
     zenoh_argv: list[str] = field(default_factory=list)
     record: str | None = None
     dashboard_port: int = 8080
+    foxglove: bool = False
+    foxglove_port: int = 8765
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,6 +66,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rt", action="store_true", help="real-time scheduling and CPU affinity")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--record", help="record every message to this MCAP file")
+    parser.add_argument(
+        "--foxglove", action="store_true", help="also serve the robot live to Foxglove (rabic foxglove)"
+    )
+    parser.add_argument("--foxglove-port", type=int, default=8765, help="Foxglove WebSocket port")
     parser.add_argument("--verbose", action="store_true")
     add_zenoh_arguments(parser)
 
@@ -81,6 +88,8 @@ def run(ns: argparse.Namespace) -> int:
             zenoh_argv=zenoh_argv(ns),
             record=ns.record,
             dashboard_port=ns.port,
+            foxglove=ns.foxglove,
+            foxglove_port=ns.foxglove_port,
         )
     )
 
@@ -151,6 +160,13 @@ def up(cfg: UpConfig) -> int:
         children.append(
             Child("dashboard", rabic_argv("dashboard", "--robot", robot, "--port", str(port), *zargs))
         )
+    if cfg.foxglove:
+        children.append(
+            Child(
+                "foxglove",
+                rabic_argv("foxglove", "--robot", robot, "--port", str(cfg.foxglove_port), *zargs),
+            )
+        )
     if cfg.record:  # first started, last stopped: it records the whole run
         children.insert(
             0, Child("recorder", rabic_argv("record", "--robot", robot, "--out", cfg.record, *zargs))
@@ -189,6 +205,8 @@ def up(cfg: UpConfig) -> int:
             print(f"  controller pid {role['controller'].pid}: {cfg.controller}")
             if cfg.dashboard:
                 print(f"  dashboard  pid {role['dashboard'].pid}: http://127.0.0.1:{port}")
+            if cfg.foxglove:
+                print(f"  foxglove   pid {role['foxglove'].pid}: ws://127.0.0.1:{cfg.foxglove_port}")
             if cfg.record:
                 print(f"  recorder   pid {role['recorder'].pid}: {cfg.record}")
             print("  Ctrl-C stops everything", flush=True)

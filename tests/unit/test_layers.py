@@ -25,6 +25,7 @@ ALLOWED: dict[str, set[str]] = {
     "rabic_scenarios": {"rabic_contract", "controller_service", "robot_emulator"},
     "franka_bridge": {"rabic_contract", "robot_runtime"},
     "dashboard": {"rabic_contract", "rabic_scenarios", "robot_emulator"},
+    "rabic_foxglove": {"rabic_contract", "rabic_scenarios", "robot_emulator"},
     "rabic_cli": {
         "rabic_contract",
         "controller_service",
@@ -34,6 +35,7 @@ ALLOWED: dict[str, set[str]] = {
         "rabic_scenarios",
         "franka_bridge",
         "dashboard",
+        "rabic_foxglove",
     },
 }
 PACKAGES = set(ALLOWED)
@@ -148,12 +150,12 @@ def test_the_bridge_and_the_robot_runtime_load_no_mujoco() -> None:
 
 def test_building_the_cli_parser_loads_no_heavy_dependency() -> None:
     """`rabic --help` and every subcommand's parser come up without MuJoCo, viser,
-    matplotlib, Playwright or pylibfranka."""
+    matplotlib, Playwright, pylibfranka or foxglove-sdk."""
     code = (
         "import sys\n"
         "import rabic_cli.main\n"
         "rabic_cli.main.build_parser()\n"
-        "heavy = {'mujoco', 'viser', 'matplotlib', 'playwright', 'pylibfranka', 'franky_sim'}\n"
+        "heavy = {'mujoco', 'viser', 'matplotlib', 'playwright', 'pylibfranka', 'franky_sim', 'foxglove'}\n"
         "loaded = heavy & {m.split('.')[0] for m in sys.modules}\n"
         "assert not loaded, loaded\n"
     )

@@ -9,7 +9,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from dashboard.scene3d import (
+from rabic_scenarios.factories import make_backend
+from rabic_scenarios.scene_model import (
     DiffDriveOdometry,
     Mesh,
     SceneModel,
@@ -22,7 +23,6 @@ from dashboard.scene3d import (
     scene_for_meta,
     sphere_mesh,
 )
-from rabic_scenarios.factories import make_backend
 
 TINY = """
 <mujoco><worldbody>

@@ -1,0 +1,219 @@
+"""`rabic foxglove` with real processes: an emulator, a controller, the Foxglove server and
+real WebSocket clients on free ports.
+
+What is checked: the advertised channels and their schemas; that the transforms are the
+robot's own kinematics at the state of that tick (decoded values against a local pose of
+the state the test received on ``monitor`` itself); the geometry; that a robot with an
+unknown model, garbage on a stream, a client vanishing mid-stream and a second client
+leave everything else served. Bounds are generous (a shared 2-core VM).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+pytest.importorskip("foxglove")
+pytest.importorskip("websockets")
+pytest.importorskip("google.protobuf")
+
+from rabic_contract.client import fetch_meta
+from rabic_contract.codec import decode_state, encode_meta, encode_state
+from rabic_contract.keys import RobotKeys
+from rabic_contract.messages import MetaMsg, StateMsg
+from rabic_contract.proc import free_port
+from rabic_contract.robot import RobotMeta, RobotState
+from rabic_foxglove.messages import JSON_SCHEMAS, RobotTopics
+from rabic_scenarios.scene_model import scene_for_meta
+from tests.integration.conftest import Collector, wait_for
+from tests.integration.foxglove_client import SUBPROTOCOLS, FoxgloveClient
+
+pytestmark = pytest.mark.integration
+
+FR3 = RobotTopics.for_robot("fr3")
+EXPECTED_SCHEMAS = {
+    FR3.transforms: ("foxglove.FrameTransforms", "protobuf"),
+    FR3.scene: ("foxglove.SceneUpdate", "protobuf"),
+    FR3.joint_states: ("foxglove.JointStates", "protobuf"),
+    FR3.torques: ("rabic.JointTorques", "json"),
+    FR3.tracking: ("rabic.Tracking", "json"),
+    FR3.adaptive: ("rabic.Adaptive", "json"),
+    FR3.health: ("rabic.Health", "json"),
+}
+POSE_TOL = 1e-9
+"""Server and test run the same float64 kinematics on the same q: equal up to rounding."""
+
+
+def _start(spawn, hub: str):
+    spawn("emulator", "emulator", "--model", "fr3", "--hub", hub, "--miss-limit", "100000")
+    spawn("controller", "controller", "--robot", "fr3", "--hub", hub)
+    port = free_port()
+    fox = spawn("foxglove", "foxglove", "--hub", hub, "--port", str(port))
+    fox.wait_output(f"foxglove listening on ws://127.0.0.1:{port}", 60.0)
+    return fox, f"ws://127.0.0.1:{port}"
+
+
+def _states_by_time(zsession: zenoh.Session, dof: int) -> tuple[Collector, object]:
+    monitor = Collector(lambda b: decode_state(b, dof))
+    sub = zsession.declare_subscriber(RobotKeys.for_robot("fr3").monitor, monitor)
+    return monitor, sub
+
+
+def test_transforms_follow_q_with_the_advertised_schemas(spawn, hub, zsession) -> None:
+    monitor, _sub = _states_by_time(zsession, 7)
+    _fox, url = _start(spawn, hub)
+    meta = fetch_meta(zsession, "fr3", 30.0)
+    local = scene_for_meta(meta)
+    links = [b.name for b in local.moving_bodies]
+    with FoxgloveClient(url) as client:
+        assert client.subprotocol in SUBPROTOCOLS
+        by_topic = client.wait_channels(set(EXPECTED_SCHEMAS), 60.0)
+        for topic, (schema_name, encoding) in EXPECTED_SCHEMAS.items():
+            c = by_topic[topic]
+            assert (c["schemaName"], c["encoding"]) == (schema_name, encoding), c
+            if encoding == "json":
+                assert c["schemaEncoding"] == "jsonschema"
+                assert (
+                    c["schema"].encode() == JSON_SCHEMAS[schema_name]
+                    or c["schema"] == JSON_SCHEMAS[schema_name].decode()
+                )
+            else:
+                assert c["schemaEncoding"] == "protobuf" and c["schema"], c
+        client.subscribe({FR3.transforms, FR3.scene, FR3.joint_states, FR3.tracking, FR3.health})
+        got: list = []
+        wait_for(
+            lambda: (
+                got.extend(client.pump(0.2))
+                or (
+                    sum(r.topic == FR3.transforms for r in got) >= 40
+                    and any(r.topic == FR3.health for r in got)
+                )
+            ),
+            60.0,
+            "40 transforms and a health message",
+        )
+    states = {round(m.state.time_s * 1e9): m.state for m in monitor.snapshot()}
+    transforms = [r for r in got if r.topic == FR3.transforms]
+    matched = 0
+    first_q = None
+    moved = 0.0
+    for r in transforms:
+        t_ns = r.msg.transforms[0].timestamp.seconds * 1_000_000_000 + r.msg.transforms[0].timestamp.nanos
+        assert r.log_time_ns == t_ns, "log time is the robot time of the state"
+        st = states.get(t_ns)
+        if st is None:  # the test's own subscription may have joined later than the server's
+            continue
+        local.set_joints(np.asarray(st.q_rad), st.tick)
+        pos, quat = local.poses()
+        assert [tf.child_frame_id for tf in r.msg.transforms] == [f"fr3/{n}" for n in links]
+        assert {tf.parent_frame_id for tf in r.msg.transforms} == {"fr3/world"}
+        got_pos = np.array(
+            [[tf.translation.x, tf.translation.y, tf.translation.z] for tf in r.msg.transforms]
+        )
+        got_wxyz = np.array(
+            [[tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z] for tf in r.msg.transforms]
+        )
+        np.testing.assert_allclose(got_pos, pos, atol=POSE_TOL)
+        np.testing.assert_allclose(got_wxyz, quat, atol=POSE_TOL)
+        matched += 1
+        first_q = st.q_rad if first_q is None else first_q
+        moved = max(moved, float(np.max(np.abs(np.asarray(st.q_rad) - first_q))))
+    assert matched >= 20, f"only {matched} of {len(transforms)} transforms matched a monitored state"
+    assert moved > 1e-4, "the robot moved during the window (scenario D sweeps joint 1)"
+    js = [r for r in got if r.topic == FR3.joint_states]
+    assert js and [j.name for j in js[-1].msg.joints] == list(meta.joint_names)
+    for r in js:
+        st = states.get(r.log_time_ns)
+        if st is not None:
+            assert [j.position for j in r.msg.joints] == pytest.approx(list(st.q_rad), abs=0.0)
+    scenes = [r for r in got if r.topic == FR3.scene]
+    assert scenes, "the geometry is sent when a client subscribes"
+    ids = {e.id for e in scenes[0].msg.entities}
+    assert ids == {f"fr3/{b.name}" for b in local.bodies}
+    assert all(r.msg["controller"] == "rabic" for r in got if r.topic == FR3.tracking)
+
+
+def _ghost_meta() -> RobotMeta:
+    return RobotMeta(
+        robot_id="ghost",
+        model="ur5",
+        joint_names=tuple(f"j{i}" for i in range(6)),
+        tau_max_Nm=(150.0,) * 6,
+        tau_rate_max_Nm_per_s=(1000.0,) * 6,
+        q_min_rad=(-3.0,) * 6,
+        q_max_rad=(3.0,) * 6,
+        dq_max_rad_per_s=(2.0,) * 6,
+        scene="free",
+    )
+
+
+def test_bad_input_and_clients_leave_the_others_served(spawn, hub, zsession) -> None:
+    ghost = _ghost_meta()
+    keys = RobotKeys.for_robot("ghost")
+    meta_payload = encode_meta(MetaMsg(seq=0, t_send_ns=1, meta=ghost))
+    queryable = zsession.declare_queryable(keys.meta, lambda q: q.reply(keys.meta, meta_payload))
+    token = zsession.liveliness().declare_token(keys.alive)
+    fox, url = _start(spawn, hub)
+    gt = RobotTopics.for_robot("ghost")
+    try:
+        with FoxgloveClient(url) as first, FoxgloveClient(url) as second:
+            first.wait_channels({FR3.transforms, gt.joint_states, gt.torques}, 60.0)
+            second.wait_channels({FR3.transforms}, 30.0)
+            assert gt.transforms not in {c["topic"] for c in first.channels.values()}, "no 3D without a model"
+            first.subscribe({FR3.transforms, gt.joint_states})
+            second.subscribe({FR3.transforms, FR3.scene})
+            # the ghost robot's states, and garbage on fr3's monitor stream
+            pub = zsession.declare_publisher(keys.monitor)
+            for k in range(5):
+                st = RobotState(dof=6, tick=k, time_s=k * 1e-3, q_rad=np.full(6, 0.1 * k))
+                pub.put(encode_state(StateMsg("ghost", k, time.monotonic_ns(), st)))
+            zsession.put(RobotKeys.for_robot("fr3").monitor, b"\x00not msgpack")
+            a = first.pump(3.0)
+            assert any(r.topic == gt.joint_states for r in a), "the unknown model's joints are served"
+            assert any(r.topic == FR3.transforms for r in a)
+            # the first client vanishes mid-stream (no close handshake): the second goes on
+            first.ws.socket.close()
+            second.pump(0.5)
+            b = second.pump(2.0)
+            assert sum(r.topic == FR3.transforms for r in b) >= 10, "the second client is still served"
+        # and a client connecting afterwards gets the geometry and the stream
+        with FoxgloveClient(url) as third:
+            third.wait_channels({FR3.transforms, FR3.scene}, 30.0)
+            third.subscribe({FR3.transforms, FR3.scene})
+            got: list = []
+            wait_for(
+                lambda: got.extend(third.pump(0.2)) or sum(r.topic == FR3.transforms for r in got) >= 10,
+                30.0,
+                "transforms after a client vanished",
+            )
+            assert any(r.topic == FR3.scene for r in got)
+        assert fox.alive
+        out = fox.output()
+        assert out.count("robot 'ghost': no 3D view") == 1, out
+        assert "dropped monitor from 'fr3'" in out
+    finally:
+        token.undeclare()
+        queryable.undeclare()
+
+
+def test_two_clients_at_once_get_the_same_stream(spawn, hub) -> None:
+    _fox, url = _start(spawn, hub)
+    with FoxgloveClient(url) as a, FoxgloveClient(url) as b:
+        for c in (a, b):
+            c.wait_channels({FR3.transforms}, 60.0)
+            c.subscribe({FR3.transforms})
+        got_a: list = []
+        got_b: list = []
+
+        def enough() -> bool:
+            got_a.extend(a.pump(0.1))
+            got_b.extend(b.pump(0.1))
+            return len(got_a) >= 25 and len(got_b) >= 25
+
+        wait_for(enough, 60.0, "25 transforms on both clients")
+    times_a = {r.log_time_ns for r in got_a}
+    times_b = {r.log_time_ns for r in got_b}
+    assert len(times_a & times_b) >= 10, "both clients see the same states"
