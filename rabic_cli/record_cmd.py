@@ -8,9 +8,16 @@ completed chunks (at most ``--chunk-seconds`` old) stay readable.
 from __future__ import annotations
 
 import argparse
+import functools
+import importlib.util
+import logging
 from pathlib import Path
+from typing import Any
 
+from rabic_contract.errors import ParameterError
 from rabic_contract.zenoh_config import add_zenoh_arguments, options_from_args
+
+log = logging.getLogger("rabic.record")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,8 +31,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1.0,
         help="close a chunk at least this often: what a SIGKILL can lose (default: 1)",
     )
+    parser.add_argument(
+        "--no-foxglove",
+        action="store_true",
+        help="leave the Foxglove channels (3D transforms, typed streams) out of the file",
+    )
+    parser.add_argument(
+        "--foxglove-every",
+        type=int,
+        default=20,
+        metavar="N",
+        help="Foxglove channels for every N-th state (default 20: the 50 Hz of monitor; 1: all)",
+    )
     parser.add_argument("--verbose", action="store_true")
     add_zenoh_arguments(parser)
+
+
+def _taps(foxglove: bool, every: int) -> tuple[Any, ...]:
+    """The Foxglove channels, when asked for and foxglove-sdk is installed."""
+    if not foxglove:
+        return ()
+    if importlib.util.find_spec("foxglove") is None:
+        log.info("foxglove-sdk is not installed: recording without the Foxglove channels")
+        return ()
+    from rabic_foxglove.recording import RecorderChannels
+
+    if every < 1:
+        raise ParameterError("foxglove-every", f"got {every}", "an integer >= 1 (1: every state)")
+    return (functools.partial(RecorderChannels, every=every),)
 
 
 def run(ns: argparse.Namespace) -> int:
@@ -39,5 +72,6 @@ def run(ns: argparse.Namespace) -> int:
             duration_s=ns.duration,
             chunk_s=ns.chunk_seconds,
             zenoh=options_from_args(ns),
+            taps=_taps(not ns.no_foxglove, ns.foxglove_every),
         )
     )

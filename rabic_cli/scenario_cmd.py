@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rabic_contract.zenoh_config import add_zenoh_arguments, zenoh_argv
+
+log = logging.getLogger("rabic.scenario")
 
 
 @dataclass(frozen=True)
@@ -21,6 +25,7 @@ class ScenarioRunConfig:
     duration_s: float | None = None
     transport: str = "inprocess"
     write_outputs: bool = True
+    foxglove: bool = True
     zenoh_argv: tuple[str, ...] = ()
 
 
@@ -36,6 +41,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run_p.add_argument("--duration", type=float, help="run length [s] instead of the scenario's")
     run_p.add_argument("--transport", choices=("inprocess", "zenoh"), default="inprocess")
     run_p.add_argument("--metrics-only", action="store_true", help="skip plots and the MCAP log")
+    run_p.add_argument(
+        "--no-foxglove",
+        action="store_true",
+        help="leave the Foxglove channels (3D transforms, typed streams) out of log.mcap",
+    )
     run_p.add_argument("--verbose", action="store_true")
     add_zenoh_arguments(run_p)
     run_p.set_defaults(scenario_run=run_scenarios)
@@ -65,9 +75,22 @@ def run_scenarios(ns: argparse.Namespace) -> int:
             duration_s=ns.duration,
             transport=ns.transport,
             write_outputs=not ns.metrics_only,
+            foxglove=not ns.no_foxglove,
             zenoh_argv=tuple(zenoh_argv(ns, shared_only=True)),
         )
     )
+
+
+def _mcap_extra(cfg: ScenarioRunConfig) -> tuple[Any, ...]:
+    """The Foxglove channels of log.mcap, when asked for and foxglove-sdk is installed."""
+    if not (cfg.foxglove and cfg.write_outputs):
+        return ()
+    if importlib.util.find_spec("foxglove") is None:
+        log.info("foxglove-sdk is not installed: log.mcap without the Foxglove channels")
+        return ()
+    from rabic_foxglove.recording import write_run_channels
+
+    return (write_run_channels,)
 
 
 def _run_one(name: str, cfg: ScenarioRunConfig, out: Path) -> dict[str, Any]:
@@ -80,6 +103,7 @@ def _run_one(name: str, cfg: ScenarioRunConfig, out: Path) -> dict[str, Any]:
         params_file=cfg.params_file,
         duration_s=cfg.duration_s,
         write_outputs=cfg.write_outputs,
+        mcap_extra=_mcap_extra(cfg),
     )
     if cfg.transport == "zenoh":
         from rabic_scenarios.lockstep import run_over_zenoh

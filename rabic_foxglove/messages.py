@@ -26,7 +26,6 @@ so the 3D view, the plots and a recording share one time axis.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -81,7 +80,6 @@ JSON_SCHEMAS: dict[str, bytes] = {
         {
             "tick": _I,
             "time_s": _N,
-            "joint_names": {"type": "array", "items": _S},
             "tau_cmd_Nm": _A,
             "tau_measured_Nm": _A,
             "tau_ext_Nm": _A,
@@ -206,8 +204,9 @@ def _stamp(t_ns: int) -> dict[str, int]:
 
 def _finite(values: Any) -> list[float]:
     """A float list, non-finite values as 0 (JSON has neither inf nor nan)."""
-    out = [float(v) for v in np.asarray(values, dtype=np.float64).ravel()]
-    return [v if math.isfinite(v) else 0.0 for v in out]
+    a = np.asarray(values, dtype=np.float64).ravel()
+    out: list[float] = np.nan_to_num(a, nan=0.0, posinf=0.0, neginf=0.0).tolist()
+    return out
 
 
 # ---------------------------------------------------------------- the 3D scene
@@ -350,13 +349,13 @@ def joint_states(meta: RobotMeta, st: RobotState, t_ns: int) -> JointStates:
     )
 
 
-def torques(meta: RobotMeta, st: RobotState, t_ns: int) -> dict[str, Any]:
-    """``rabic.JointTorques`` of a state."""
+def torques(st: RobotState, t_ns: int) -> dict[str, Any]:
+    """``rabic.JointTorques`` of a state (joint order: ``meta.joint_names``, as in
+    ``/{robot}/joint_states``)."""
     return {
         "timestamp": _stamp(t_ns),
         "tick": st.tick,
         "time_s": st.time_s,
-        "joint_names": list(meta.joint_names),
         "tau_cmd_Nm": _finite(st.tau_cmd_Nm),
         "tau_measured_Nm": _finite(st.tau_measured_Nm),
         "tau_ext_Nm": _finite(st.tau_ext_Nm),
@@ -365,27 +364,49 @@ def torques(meta: RobotMeta, st: RobotState, t_ns: int) -> dict[str, Any]:
     }
 
 
+def tracking_row(
+    tick: int,
+    time_s: float,
+    controller: str,
+    params: str,
+    e_r: FloatArray,
+    e_d: FloatArray,
+    theta_d: FloatArray,
+    theta_r: FloatArray,
+    tau: FloatArray,
+    t_ns: int,
+) -> dict[str, Any]:
+    """``rabic.Tracking``: ``e_r = θr − θ`` and ``e_d = θd − θ`` [rad], θd, θr [rad], τ [Nm]."""
+    return {
+        "timestamp": _stamp(t_ns),
+        "tick": tick,
+        "time_s": time_s,
+        "controller": controller,
+        "params": params,
+        "e_r_rad": _finite(e_r),
+        "e_d_rad": _finite(e_d),
+        "theta_d_rad": _finite(theta_d),
+        "theta_r_rad": _finite(theta_r),
+        "tau_Nm": _finite(tau),
+    }
+
+
 def tracking(msg: TelemetryMsg, t_ns: int) -> dict[str, Any]:
-    """``rabic.Tracking`` of a telemetry message: ``e_r = θr − θ`` and ``e_d = θd − θ``.
+    """``rabic.Tracking`` of a telemetry message.
 
     RABIC sends ``e = θr − θ`` and θr, so ``θd − θ = θd − θr + e``; PD has no impedance
     reference (θr = θd) and sends ``e = θd − θ`` for both.
     """
     e = np.asarray(msg.e_rad)
-    theta_r = np.asarray(msg.theta_r_rad) if msg.theta_r_rad is not None else np.asarray(msg.theta_d_rad)
-    e_d = np.asarray(msg.theta_d_rad) - theta_r + e if msg.theta_r_rad is not None else e
-    return {
-        "timestamp": _stamp(t_ns),
-        "tick": msg.tick,
-        "time_s": msg.time_s,
-        "controller": msg.controller,
-        "params": msg.params_name,
-        "e_r_rad": _finite(e),
-        "e_d_rad": _finite(e_d),
-        "theta_d_rad": _finite(msg.theta_d_rad),
-        "theta_r_rad": _finite(theta_r),
-        "tau_Nm": _finite(msg.tau_Nm),
-    }
+    theta_d = np.asarray(msg.theta_d_rad)
+    if msg.theta_r_rad is not None:
+        theta_r = np.asarray(msg.theta_r_rad)
+        e_d = theta_d - theta_r + e
+    else:
+        theta_r, e_d = theta_d, e
+    return tracking_row(
+        msg.tick, msg.time_s, msg.controller, msg.params_name, e, e_d, theta_d, theta_r, msg.tau_Nm, t_ns
+    )
 
 
 def adaptive(

@@ -169,7 +169,7 @@ class RobotBridge:
         if self._joints.has_sinks():
             self._joints.log(fm.joint_states(self.meta, st, t_ns), log_time=t_ns)
             self._count(t.joint_states)
-        self._log_json(t.torques, fm.torques(self.meta, st, t_ns), t_ns)
+        self._log_json(t.torques, fm.torques(st, t_ns), t_ns)
 
     def _telemetry(self, msg: Any) -> None:
         t_ns = fm.seconds_to_ns(msg.time_s)

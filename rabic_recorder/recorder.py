@@ -14,7 +14,9 @@ token appears). Each payload is written twice:
   ``q_rad[0]`` or ``rtt_us.p99`` directly. Payloads the decoder rejects get no JSON
   message (they are counted by reason);
 - on ``/raw/rabic/{robot}/{kind}``, message encoding ``msgpack``, no schema: the payload
-  bytes exactly as received, rejected ones included. ``rabic replay`` re-publishes these.
+  bytes exactly as received, rejected ones included. ``rabic replay`` re-publishes these;
+- on whatever channels a :class:`RecordingTap` adds from the decoded messages (`rabic record`
+  adds the Foxglove ones of :mod:`rabic_foxglove.recording`: the robot in 3D, typed streams).
 
 Channel metadata ``key`` holds the Zenoh key. Times: ``log_time`` is the recorder's
 ``CLOCK_MONOTONIC`` when the sample arrived (taken in the subscriber callback),
@@ -38,10 +40,10 @@ import queue
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Protocol
 
 import msgpack
 import numpy as np
@@ -167,6 +169,22 @@ def payload_to_json(payload: bytes) -> dict[str, Any]:
     return out
 
 
+# ---------------------------------------------------------------- extra channels
+
+
+class RecordingTap(Protocol):
+    """Extra channels written from the decoded messages into the same file (on the writer
+    thread, in arrival order)."""
+
+    def write(self, kind: str, msg: Any, log_ns: int) -> None:
+        """One accepted message of ``kind`` (its decoded ``*Msg``) received at ``log_ns``."""
+        ...
+
+
+TapFactory = Callable[[Writer, str], RecordingTap]
+"""Makes a tap for ``(the file's MCAP writer, robot id)``; it registers its channels there."""
+
+
 # ---------------------------------------------------------------- decoding per kind
 
 
@@ -186,38 +204,47 @@ def _command_dof(payload: bytes) -> int:
     return max(1, len(tau) // 8) if isinstance(tau, bytes) else 1
 
 
-def _decode(kind: str, payload: bytes, dof: int | None) -> tuple[_Decoded, int | None]:
-    """Validate ``payload`` with the decoder of its key; returns (header, dof learnt).
+def _decode(kind: str, payload: bytes, dof: int | None) -> tuple[_Decoded, int | None, Any]:
+    """Validate ``payload`` with the decoder of its key; returns (header, dof learnt, the
+    decoded message).
 
     Raises:
         DecodeError: the payload does not match the contract.
     """
     if kind == "state":
         s = codec.decode_state(payload, dof)
-        return _Decoded(s.seq, s.t_send_ns, s.robot_id), s.dof
+        return _Decoded(s.seq, s.t_send_ns, s.robot_id), s.dof, s
     if kind == "command":
         c = codec.decode_command(payload, dof or _command_dof(payload))
-        return _Decoded(c.seq, c.t_send_ns, c.controller_id), dof
+        return _Decoded(c.seq, c.t_send_ns, c.controller_id), dof, c
     if kind == "telemetry":
         t = codec.decode_telemetry(payload, dof)
-        return _Decoded(t.seq, t.t_send_ns, t.controller_id), t.dof
+        return _Decoded(t.seq, t.t_send_ns, t.controller_id), t.dof, t
     if kind == "health":
         h = codec.decode_health(payload)
-        return _Decoded(h.seq, h.t_send_ns, h.robot_id), dof
+        return _Decoded(h.seq, h.t_send_ns, h.robot_id), dof, h
     m = codec.decode_meta(payload)
-    return _Decoded(m.seq, m.t_send_ns, m.meta.robot_id), m.meta.dof
+    return _Decoded(m.seq, m.t_send_ns, m.meta.robot_id), m.meta.dof, m
 
 
 # ---------------------------------------------------------------- the MCAP file
 
 
 class RecordingWriter:
-    """The MCAP file: a JSON and a raw channel per kind; chunks closed on time.
+    """The MCAP file: a JSON and a raw channel per kind, and the taps' channels; chunks
+    closed on time.
 
     Not thread-safe: one writer thread.
     """
 
-    def __init__(self, out: IO[bytes], robot_id: str, chunk_s: float, chunk_size: int) -> None:
+    def __init__(
+        self,
+        out: IO[bytes],
+        robot_id: str,
+        chunk_s: float,
+        chunk_size: int,
+        taps: Sequence[TapFactory] = (),
+    ) -> None:
         self._fh = out
         self._w = Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._w.start(profile="", library="rabic-hil record")
@@ -244,9 +271,12 @@ class RecordingWriter:
             )
         self._chunk_ns = int(chunk_s * 1e9)
         self._last_flush = time.monotonic_ns()
+        self._taps = [make(self._w, robot_id) for make in taps]
+        self._rlog = RateLimitedLog(log, period_s=10.0)
 
-    def write(self, kind: str, payload: bytes, log_ns: int, header: _Decoded | None) -> None:
-        """Write one payload (raw always; JSON when it was accepted: ``header`` given)."""
+    def write(self, kind: str, payload: bytes, log_ns: int, header: _Decoded | None, msg: Any = None) -> None:
+        """Write one payload (raw always; JSON when it was accepted: ``header`` given; the
+        taps' channels from the decoded ``msg``)."""
         seq = header.seq if header is not None else 0
         pub = header.t_send_ns if header is not None else log_ns
         self._w.add_message(
@@ -265,6 +295,12 @@ class RecordingWriter:
                 data=data,
                 sequence=seq & 0xFFFFFFFF,
             )
+        if msg is not None:
+            for tap in self._taps:
+                try:
+                    tap.write(kind, msg, log_ns)
+                except Exception as exc:  # a tap must not cost the recording
+                    self._rlog.warning(f"tap:{kind}", "extra channels of %s failed: %r", kind, exc)
 
     def maybe_flush(self, now_ns: int) -> None:
         """Close the chunk in progress and push it to the OS if ``chunk_s`` has passed."""
@@ -326,6 +362,7 @@ class Recorder:
         *,
         chunk_s: float = 1.0,
         chunk_size: int = 16 << 20,
+        taps: Sequence[TapFactory] = (),
     ) -> None:
         """Prepare the file; nothing is subscribed before :meth:`run`.
 
@@ -335,11 +372,12 @@ class Recorder:
             out: the file, opened for binary writing.
             chunk_s: close a chunk at least this often [s] (what a SIGKILL may lose).
             chunk_size: or when it holds this many bytes (uncompressed).
+            taps: extra channels from the decoded messages (e.g. the Foxglove ones).
         """
         self.session = session
         self.keys = RobotKeys.for_robot(robot_id)
         self.stats = RecordStats()
-        self._file = RecordingWriter(out, robot_id, chunk_s, chunk_size)
+        self._file = RecordingWriter(out, robot_id, chunk_s, chunk_size, taps)
         self._queue: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()
         self._meta_wanted = threading.Event()
         self._stop = threading.Event()
@@ -384,7 +422,7 @@ class Recorder:
         st = self.stats
         st.received[kind] += 1
         try:
-            header, dof = _decode(kind, payload, self._dof if kind != "meta" else None)
+            header, dof, msg = _decode(kind, payload, self._dof if kind != "meta" else None)
         except DecodeError as exc:
             by_reason = st.rejected.setdefault(kind, {})
             by_reason[exc.reason] = by_reason.get(exc.reason, 0) + 1
@@ -420,7 +458,7 @@ class Recorder:
                         header.seq,
                     )
             st.last_seq[key] = header.seq
-        self._file.write(kind, payload, t_rx, header)
+        self._file.write(kind, payload, t_rx, header, msg)
 
     def run(self) -> RecordStats:
         """Record until :meth:`stop`; then write everything still queued and finish."""
@@ -504,8 +542,9 @@ class ReadResult:
 def read_recording(
     path: str | Path, result: ReadResult | None = None, *, raw: bool | None = None
 ) -> Iterator[RecordedMessage]:
-    """The messages of a recording in file order; a truncated file (SIGKILL) yields every
-    completed chunk, then stops (``result.error`` says where).
+    """The messages of a recording's rabic channels (JSON and raw, those with a ``key``) in
+    file order; a truncated file (SIGKILL) yields every completed chunk, then stops
+    (``result.error`` says where).
 
     Args:
         path: the MCAP file.
@@ -532,7 +571,9 @@ def read_recording(
                 res.error = f"truncated: {exc!r}"
                 return
             if isinstance(rec, Channel):
-                key = rec.metadata.get("key", rec.topic.lstrip("/"))
+                key = rec.metadata.get("key")
+                if key is None:  # not one of the rabic channels (the Foxglove ones): skipped
+                    continue
                 channels[rec.id] = (key, key.rsplit("/", 1)[-1], rec.message_encoding == RAW_ENCODING)
             elif isinstance(rec, Message):
                 ch = channels.get(rec.channel_id)
@@ -556,6 +597,7 @@ class RecordConfig:
         duration_s: stop after this long [s]; None: until SIGINT/SIGTERM.
         chunk_s: close and flush a chunk at least this often [s].
         zenoh: how to open the session.
+        taps: extra channels from the decoded messages (the CLI adds the Foxglove ones).
     """
 
     robot_id: str
@@ -563,6 +605,7 @@ class RecordConfig:
     duration_s: float | None = None
     chunk_s: float = 1.0
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+    taps: tuple[TapFactory, ...] = ()
 
     def __post_init__(self) -> None:
         validate_robot_id(self.robot_id)
@@ -576,7 +619,7 @@ def record(cfg: RecordConfig) -> int:
     """Record until a signal or ``duration_s``; returns the exit code."""
     cfg.out.parent.mkdir(parents=True, exist_ok=True)
     with open_session(cfg.zenoh) as session, open(cfg.out, "wb") as fh:
-        rec = Recorder(session, cfg.robot_id, fh, chunk_s=cfg.chunk_s)
+        rec = Recorder(session, cfg.robot_id, fh, chunk_s=cfg.chunk_s, taps=cfg.taps)
         timer = None
         if cfg.duration_s is not None:
             timer = threading.Timer(cfg.duration_s, rec.stop)

@@ -1,15 +1,22 @@
-"""MCAP logs with JSON-encoded messages and JSON schemas (readable by Foxglove and `mcap`)."""
+"""MCAP logs with JSON-encoded messages and JSON schemas (readable by Foxglove and `mcap`),
+plus any extra channels a caller adds (the Foxglove schemas of :mod:`rabic_foxglove.recording`)."""
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
+from rabic_contract.robot import RobotMeta
 from rabic_scenarios.runlog import SCENE_DECIMATION, RunLog
+
+RunChannels = Callable[[Writer, RunLog, RobotMeta, str], int]
+"""Extra channels of a run's log: ``(writer, log, robot meta, controller kind) -> messages
+written`` (e.g. :func:`rabic_foxglove.recording.write_run_channels`)."""
 
 
 def _array_schema(title: str, fields: dict[str, str]) -> bytes:
@@ -73,6 +80,11 @@ class JsonMcapWriter:
             )
         return self._channels[topic]
 
+    @property
+    def writer(self) -> Writer:
+        """The underlying MCAP writer (for channels of other encodings)."""
+        return self._writer
+
     def write(
         self, channel_id: int, msg: dict[str, Any], log_time_ns: int, publish_time_ns: int, seq: int
     ) -> None:
@@ -105,8 +117,15 @@ def _l(row: Any) -> list[float]:
     return [float(v) for v in row.ravel()]
 
 
-def write_run_mcap(log: RunLog, path: Path) -> int:
-    """Every step of a run: /state, /command, /controller (and /scene every 10 steps).
+def write_run_mcap(
+    log: RunLog,
+    path: Path,
+    meta: RobotMeta | None = None,
+    controller: str = "",
+    extra: Sequence[RunChannels] = (),
+) -> int:
+    """Every step of a run: /state, /command, /controller (and /scene every 10 steps), then
+    the ``extra`` channels (given the robot's ``meta`` and the ``controller`` kind).
 
     Times are simulated time in ns since the start of the run. Returns the message count.
     """
@@ -174,4 +193,5 @@ def write_run_mcap(log: RunLog, path: Path) -> int:
                 if key in SCENE_FIELDS
             }
             w.write(c_scene, msg, t_ns, t_ns, i)
-        return w.count
+        extra_count = sum(add(w.writer, log, meta, controller) for add in extra) if meta is not None else 0
+        return w.count + extra_count

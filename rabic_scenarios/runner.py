@@ -13,7 +13,7 @@ from controller_service.params import ControllerParams, RabicParams, load_params
 from rabic_contract.robot import RobotBackend, RobotMeta
 from rabic_scenarios.catalog import Scenario, initial_state
 from rabic_scenarios.factories import make_backend
-from rabic_scenarios.mcap_log import write_run_mcap
+from rabic_scenarios.mcap_log import RunChannels, write_run_mcap
 from rabic_scenarios.metrics import compute_metrics
 from rabic_scenarios.plots import write_plots
 from rabic_scenarios.runlog import SCENE_DECIMATION, RunLog
@@ -28,12 +28,14 @@ class RunOptions:
         params_file: controller parameters to use instead of the scenario's shipped set.
         duration_s: override the scenario's run length.
         write_outputs: write plots and the MCAP log (metrics.json is always written).
+        mcap_extra: extra channels of the MCAP log (the Foxglove ones, from the CLI).
     """
 
     no_obstacle: bool = False
     params_file: str | None = None
     duration_s: float | None = None
     write_outputs: bool = True
+    mcap_extra: tuple[RunChannels, ...] = ()
 
 
 def scenario_params(scenario: Scenario, opts: RunOptions) -> ControllerParams:
@@ -149,6 +151,8 @@ def finish_run(run: FinishedRun, out_dir: Path | None) -> dict[str, Any]:
         run_dir.mkdir(parents=True, exist_ok=True)
         if opts.write_outputs:
             write_plots(log, list(meta.joint_names), run.title, run_dir)
-            metrics["mcap_messages"] = write_run_mcap(log, run_dir / "log.mcap")
+            metrics["mcap_messages"] = write_run_mcap(
+                log, run_dir / "log.mcap", meta, scenario.controller, opts.mcap_extra
+            )
         (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     return metrics

@@ -10,11 +10,16 @@ leave everything else served. Bounds are generous (a shared 2-core VM).
 
 from __future__ import annotations
 
+import json
+import signal
+import subprocess
 import time
+from typing import Any
 
 import numpy as np
 import pytest
 import zenoh
+from mcap.reader import make_reader
 
 pytest.importorskip("foxglove")
 pytest.importorskip("websockets")
@@ -22,14 +27,15 @@ pytest.importorskip("google.protobuf")
 
 from rabic_contract.client import fetch_meta
 from rabic_contract.codec import decode_state, encode_meta, encode_state
-from rabic_contract.keys import RobotKeys
+from rabic_contract.keys import MONITOR_DECIMATION, RobotKeys
 from rabic_contract.messages import MetaMsg, StateMsg
-from rabic_contract.proc import free_port
+from rabic_contract.proc import free_port, rabic_argv
 from rabic_contract.robot import RobotMeta, RobotState
 from rabic_foxglove.messages import JSON_SCHEMAS, RobotTopics
+from rabic_recorder.recorder import read_recording
 from rabic_scenarios.scene_model import scene_for_meta
 from tests.integration.conftest import Collector, wait_for
-from tests.integration.foxglove_client import SUBPROTOCOLS, FoxgloveClient
+from tests.integration.foxglove_client import SUBPROTOCOLS, FoxgloveClient, message_class
 
 pytestmark = pytest.mark.integration
 
@@ -217,3 +223,148 @@ def test_two_clients_at_once_get_the_same_stream(spawn, hub) -> None:
     times_a = {r.log_time_ns for r in got_a}
     times_b = {r.log_time_ns for r in got_b}
     assert len(times_a & times_b) >= 10, "both clients see the same states"
+
+
+# ---------------------------------------------------------------- recordings
+
+
+def _foxglove_messages(path) -> tuple[dict[str, tuple[str, str]], dict[str, list[tuple[int, Any]]]]:
+    """topic -> (schema name, message encoding), and topic -> [(log time, decoded)] of the
+    Foxglove channels of an MCAP file, read with the ``mcap`` reader."""
+    schemas: dict[str, tuple[str, str]] = {}
+    msgs: dict[str, list[tuple[int, Any]]] = {}
+    classes: dict[int, Any] = {}
+    with open(path, "rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages():
+            parts = channel.topic.split("/")  # the Foxglove ones: /{robot}/{stream}
+            if schema is None or len(parts) != 3 or parts[1] in ("rabic", "raw"):
+                continue
+            schemas[channel.topic] = (schema.name, channel.message_encoding)
+            if channel.message_encoding == "protobuf":
+                cls = classes.get(schema.id) or classes.setdefault(
+                    schema.id, message_class(schema.name, schema.data)
+                )
+                decoded = cls.FromString(message.data)
+            else:
+                decoded = json.loads(message.data)
+            msgs.setdefault(channel.topic, []).append((message.log_time, decoded))
+    return schemas, msgs
+
+
+def _check_transforms(transforms, q_by_tick, local, links) -> int:
+    """Every transforms message names every link and equals the local kinematics of the
+    recorded q of its tick. Returns how many were checked."""
+    for tick, (t_ns, msg) in enumerate(transforms):
+        assert [tf.child_frame_id for tf in msg.transforms] == [f"fr3/{n}" for n in links], t_ns
+        q = q_by_tick[tick]
+        local.set_joints(np.asarray(q), tick)
+        pos, quat = local.poses()
+        got = np.array([[tf.translation.x, tf.translation.y, tf.translation.z] for tf in msg.transforms])
+        np.testing.assert_allclose(got, pos, atol=POSE_TOL)
+        wxyz = np.array(
+            [[tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z] for tf in msg.transforms]
+        )
+        np.testing.assert_allclose(wxyz, quat, atol=POSE_TOL)
+    return len(transforms)
+
+
+def test_scenario_log_has_transforms_of_every_link_at_every_tick(tmp_path) -> None:
+    out = tmp_path / "runs"
+    done = subprocess.run(
+        rabic_argv("scenario", "run", "D", "--duration", "1.0", "--out", str(out)),
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    path = out / "D" / "log.mcap"
+    schemas, msgs = _foxglove_messages(path)
+    assert schemas == {
+        "/fr3/transforms": ("foxglove.FrameTransforms", "protobuf"),
+        "/fr3/scene": ("foxglove.SceneUpdate", "protobuf"),
+        "/fr3/joint_states": ("foxglove.JointStates", "protobuf"),
+        "/fr3/torques": ("rabic.JointTorques", "json"),
+        "/fr3/tracking": ("rabic.Tracking", "json"),
+        "/fr3/adaptive": ("rabic.Adaptive", "json"),
+    }
+    # the run's own JSON /state channel: q per tick (the reference for the transforms)
+    q_by_tick = {}
+    with open(path, "rb") as fh:
+        for _s, _c, m in make_reader(fh).iter_messages(topics=["/state"]):
+            st = json.loads(m.data)
+            q_by_tick[st["tick"]] = st["q"]
+    steps = len(q_by_tick)
+    assert steps == 1000, "1 s of 1 ms steps"
+    transforms = msgs["/fr3/transforms"]
+    assert len(transforms) == steps, "one FrameTransforms per recorded tick"
+    assert all(abs(t - k * 1_000_000) <= 1 for k, (t, _) in enumerate(transforms)), "stamped with sim time"
+    meta_json = json.loads((out / "D" / "metrics.json").read_text())
+    local = scene_for_meta(
+        RobotMeta(
+            robot_id="fr3",
+            model=meta_json["robot"],
+            joint_names=tuple(meta_json["joint_names"]),
+            tau_max_Nm=(1.0,) * 7,
+            tau_rate_max_Nm_per_s=(1.0,) * 7,
+            q_min_rad=(-1.0,) * 7,
+            q_max_rad=(1.0,) * 7,
+            dq_max_rad_per_s=(1.0,) * 7,
+            scene="D",
+        )
+    )
+    links = [b.name for b in local.moving_bodies]
+    assert _check_transforms(transforms, q_by_tick, local, links) == steps
+    assert len(msgs["/fr3/joint_states"]) == steps
+    (scene,) = msgs["/fr3/scene"]
+    assert {e.id for e in scene[1].entities} == {f"fr3/{b.name}" for b in local.bodies}
+    assert msgs["/fr3/tracking"] and msgs["/fr3/adaptive"], "typed streams (100 Hz)"
+    assert len(msgs["/fr3/adaptive"][0][1]["phi_hat"]) == 7
+
+
+def test_rabic_record_writes_the_foxglove_channels_and_replay_still_works(
+    spawn, hub, zsession, tmp_path
+) -> None:
+    out = tmp_path / "rec.mcap"
+    rec = spawn("recorder", "record", "--robot", "fr3", "--out", str(out), "--hub", hub)
+    rec.wait_output("recording robot 'fr3'", 30.0)
+    monitor, _sub = _states_by_time(zsession, 7)
+    spawn("emulator", "emulator", "--model", "fr3", "--hub", hub, "--miss-limit", "100000")
+    spawn("controller", "controller", "--robot", "fr3", "--hub", hub)
+    wait_for(lambda: len(monitor.snapshot()) >= 100, 60.0, "2 s of monitored states")
+    rec.signal(signal.SIGINT)
+    assert rec.popen.wait(timeout=120) == 0, rec.output()[-2000:]
+    schemas, msgs = _foxglove_messages(out)
+    for topic, expected in EXPECTED_SCHEMAS.items():
+        assert schemas.get(topic) == expected, topic
+    # the raw states, as rabic replay reads them, against the transforms written for them:
+    # each is stamped with its state's arrival time (the file's log time) and is one of the
+    # monitored states (seq % 20 == 0), in order (a recorder running behind on a loaded
+    # machine skips some; the rabic channels keep all)
+    raw = {m.log_time_ns: decode_state(m.data, 7) for m in read_recording(out, raw=True) if m.kind == "state"}
+    monitored = sum(1 for m in raw.values() if m.seq % MONITOR_DECIMATION == 0)
+    transforms = msgs["/fr3/transforms"]
+    assert len(raw) > 1500 and len(transforms) >= 0.5 * monitored, (len(transforms), monitored)
+    meta = fetch_meta(zsession, "fr3", 10.0)
+    local = scene_for_meta(meta)
+    links = [b.name for b in local.moving_bodies]
+    seqs = []
+    for t_ns, msg in transforms:
+        st = raw[t_ns]
+        assert st.seq % MONITOR_DECIMATION == 0
+        seqs.append(st.seq)
+        assert [tf.child_frame_id for tf in msg.transforms] == [f"fr3/{n}" for n in links]
+        local.set_joints(np.asarray(st.state.q_rad), st.state.tick)  # the FR3 has no odometry
+        pos, _quat = local.poses()
+        got = np.array([[tf.translation.x, tf.translation.y, tf.translation.z] for tf in msg.transforms])
+        np.testing.assert_allclose(got, pos, atol=POSE_TOL)
+        assert msg.transforms[0].timestamp.seconds * 1_000_000_000 + msg.transforms[0].timestamp.nanos == t_ns
+    assert seqs == sorted(seqs)
+    assert len(msgs["/fr3/joint_states"]) == len(transforms)
+    assert msgs["/fr3/scene"] and msgs["/fr3/health"] and msgs["/fr3/tracking"]
+    # rabic replay reads the raw channels of the same file
+    replayed = Collector(lambda b: decode_state(b, 7))
+    _rsub = zsession.declare_subscriber(RobotKeys.for_robot("replayed").state, replayed)
+    replay = spawn("replay", "replay", str(out), "--robot", "replayed", "--speed", "10", "--hub", hub)
+    assert replay.popen.wait(timeout=120) == 0, replay.output()[-2000:]
+    assert len(replayed.snapshot()) > 100, "rabic replay re-published the recorded states"

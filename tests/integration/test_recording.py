@@ -158,7 +158,7 @@ def _foxglove_view(path: Path) -> dict[str, tuple[str, str]]:
     for ch in summary.channels.values():
         schema = summary.schemas.get(ch.schema_id)
         out[ch.topic] = (ch.message_encoding, schema.encoding if schema else "")
-        if schema is not None:
+        if schema is not None and schema.encoding == "jsonschema":
             assert json.loads(schema.data)["properties"], ch.topic
     return out
 
