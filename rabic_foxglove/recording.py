@@ -17,7 +17,8 @@ its JSON and raw channels: ``rabic replay`` and the ``mcap`` readers see what th
   comes: a loaded machine, the model being built, the drain after a stop), the Foxglove
   channels skip messages until it has caught up (counted, logged): the recorder's own
   channels never wait for them. States that arrive before the robot's ``meta`` (normally
-  the first few) get no Foxglove messages: the joint names and the model come with it.
+  the first few) get no Foxglove messages: the joint names and the model come with it
+  (the model is rebuilt on a thread of its own; until it is, states get no transforms).
 - :func:`write_run_channels`, for the scenario runs' ``log.mcap``: every step, stamped
   with the simulated time like the run's JSON channels.
 
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import json
 import logging
+import threading
 import time
 from typing import Any
 
@@ -108,7 +110,7 @@ class RecorderChannels:
     docstring). Called on the recorder's writer thread only."""
 
     def __init__(
-        self, writer: Writer, robot_id: str, every: int = MONITOR_DECIMATION, max_lag_s: float = 0.25
+        self, writer: Writer, robot_id: str, every: int = MONITOR_DECIMATION, max_lag_s: float = 1.0
     ) -> None:
         """Register the channels of ``robot_id`` in the recording's ``writer``; take the
         states whose ``seq`` is a multiple of ``every`` (>= 1); skip messages that waited
@@ -121,19 +123,37 @@ class RecorderChannels:
         self.channels = McapChannels(writer, robot_id)
         self.meta: RobotMeta | None = None
         self.scene: SceneModel | None = None
+        self._building: threading.Thread | None = None
+        self._built: list[SceneModel | None] = []
         self._rlog = RateLimitedLog(log, period_s=10.0)
+
+    def _build(self, meta: RobotMeta) -> None:
+        """Rebuild the robot's model off the writer thread (it takes a while: the writer
+        must not stall the recording for it)."""
+        self._built.append(_scene(meta))
+
+    def _take_scene(self, log_ns: int) -> None:
+        """Adopt the model once it is built, and write the geometry."""
+        if self._building is not None and not self._building.is_alive() and self._built:
+            self.scene = self._built.pop()
+            self._building = None
+            if self.scene is not None:
+                self.channels.write_scene(self.scene, log_ns)
 
     def write(self, kind: str, msg: Any, log_ns: int) -> None:
         """One accepted message of ``kind`` (``state``, ``command``, ``telemetry``, ``health``,
         ``meta``), received at ``log_ns``."""
         ch, topics = self.channels, self.channels.topics
         if isinstance(msg, MetaMsg):
-            if msg.meta != self.meta:
+            if msg.meta != self.meta and self._building is None:
                 self.meta = msg.meta
-                self.scene = _scene(msg.meta)
-                if self.scene is not None:
-                    ch.write_scene(self.scene, log_ns)
+                self.scene = None
+                self._building = threading.Thread(
+                    target=self._build, args=(msg.meta,), name="record-foxglove-model", daemon=True
+                )
+                self._building.start()
             return
+        self._take_scene(log_ns)
         if isinstance(msg, StateMsg) and msg.seq % self.every:
             return
         lag_ns = time.monotonic_ns() - log_ns
