@@ -40,7 +40,7 @@ from franka_bridge.supervisor import Action, MotionSupervisor, Phase
 from rabic_contract.errors import RabicError
 from rabic_contract.messages import REFLEX_COMMUNICATION, REFLEX_ESTOP, HealthMsg
 from rabic_contract.robot import MODE_ESTOP, MODE_IDLE, MODE_MOVE, MODE_REFLEX, RobotMeta, RobotState
-from rabic_contract.rt import lock_memory, lower_timer_slack, make_thread_realtime
+from rabic_contract.rt import RealtimeConfig, RealtimeScope
 from robot_runtime.endpoint import RobotEndpoint
 from robot_runtime.safety import SafeStop
 
@@ -199,18 +199,17 @@ class FrankaBridge:
     def run(self) -> int:
         """Run until stopped; returns the number of cycles."""
         cfg = self.cfg
-        lower_timer_slack()
-        if cfg.rt:
-            make_thread_realtime(80, set(cfg.rt_cpus) or None)
-            lock_memory()
+        # priority 80: above the emulator/controller default (50), as libfranka's own examples
+        rt = RealtimeConfig(enabled=cfg.rt, cpus=cfg.rt_cpus, priority=80)
         old_switch = sys.getswitchinterval()
         sys.setswitchinterval(1e-4)  # Zenoh's callbacks must not wait 5 ms for the GIL
         try:
-            while not self.done:
-                if self.offline:
-                    self._offline_cycle()
-                else:
-                    self._cycle()
+            with RealtimeScope(rt, "bridge", log):
+                while not self.done:
+                    if self.offline:
+                        self._offline_cycle()
+                    else:
+                        self._cycle()
         finally:
             sys.setswitchinterval(old_switch)
         return self.cycles

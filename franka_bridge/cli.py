@@ -21,7 +21,7 @@ from franka_bridge.config import (
 )
 from rabic_contract.errors import ParameterError
 from rabic_contract.messages import CONSECUTIVE_MISS_LIMIT
-from rabic_contract.rt import parse_cpus
+from rabic_contract.rt import add_rt_arguments, parse_cpus
 from rabic_contract.zenoh_config import add_zenoh_arguments, options_from_args
 
 
@@ -90,8 +90,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         p.add_argument(name, default=default, help=f"{what}, 1 value or all (default {default})")
     p.add_argument("--record", help="save every cycle (libfranka's raw state, what was sent) to this .npz")
     p.add_argument("--record-cycles", type=int, default=120_000, help="record capacity (default 120000)")
-    p.add_argument("--rt", action="store_true", help="SCHED_FIFO + locked memory for the loop thread")
-    p.add_argument("--cpus", help="pin the loop thread to these CPUs (e.g. 1)")
+    add_rt_arguments(p)
     p.add_argument("--verbose", action="store_true")
     add_zenoh_arguments(p, hub=True)
 

@@ -6,9 +6,8 @@ import argparse
 import logging
 from dataclasses import dataclass, field
 
-from rabic_cli.rt_args import add_rt_arguments, rt_from_args
 from rabic_contract.proc import run_until_signal
-from rabic_contract.rt import RealtimeConfig
+from rabic_contract.rt import RealtimeConfig, add_rt_arguments, rt_from_args
 from rabic_contract.zenoh_config import ZenohOptions, add_zenoh_arguments, open_session, options_from_args
 
 log = logging.getLogger("rabic.controller")

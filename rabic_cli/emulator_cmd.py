@@ -10,10 +10,9 @@ from typing import Any
 import numpy as np
 
 from rabic_cli.bench.results import save_stats
-from rabic_cli.rt_args import add_rt_arguments, rt_from_args
 from rabic_contract.messages import CONSECUTIVE_MISS_LIMIT
 from rabic_contract.proc import run_until_signal
-from rabic_contract.rt import RealtimeConfig
+from rabic_contract.rt import RealtimeConfig, add_rt_arguments, rt_from_args
 from rabic_contract.zenoh_config import ZenohOptions, add_zenoh_arguments, open_session, options_from_args
 
 log = logging.getLogger("rabic.emulator")

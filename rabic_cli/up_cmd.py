@@ -36,7 +36,7 @@ class UpConfig:
 
     Attributes:
         zenoh_argv: zenoh options for every child (empty: the local default hub).
-        rt: real-time scheduling for both loops, each pinned to its own CPU.
+        rt: real-time scheduling for both loops, each pinned to its own CPU (the default).
         duration_s: stop by itself after this long (None: until Ctrl-C / SIGTERM).
     """
 
@@ -45,7 +45,7 @@ class UpConfig:
     scenario: str | None = None
     controller: str = "rabic"
     dashboard: bool = True
-    rt: bool = False
+    rt: bool = True
     duration_s: float | None = None
     zenoh_argv: list[str] = field(default_factory=list)
     record: str | None = None
@@ -60,7 +60,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", choices=("rabic", "pd"), default="rabic")
     parser.add_argument("--no-dashboard", action="store_true")
     parser.add_argument("--port", type=int, default=8080, help="dashboard port")
-    parser.add_argument("--rt", action="store_true", help="real-time scheduling and CPU affinity")
+    parser.add_argument(
+        "--no-rt",
+        dest="rt",
+        action="store_false",
+        help="emulator and controller without real-time scheduling (default: SCHED_FIFO, "
+        "locked memory, 0 µs CPU latency, each pinned to its own CPU)",
+    )
+    parser.add_argument("--rt", dest="rt", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--record", help="record every message to this MCAP file")
     parser.add_argument("--verbose", action="store_true")
@@ -114,8 +121,8 @@ def up(cfg: UpConfig) -> int:
     robot = cfg.robot_id or cfg.model
     zargs = list(cfg.zenoh_argv)
     hub = _hub_of(zargs)
-    rt_emu = ["--rt", "--cpus", "1"] if cfg.rt else []
-    rt_ctl = ["--rt", "--cpus", "0"] if cfg.rt else []
+    rt_emu = ["--rt", "--cpus", "1"] if cfg.rt else ["--no-rt"]
+    rt_ctl = ["--rt", "--cpus", "0"] if cfg.rt else ["--no-rt"]
     children = [
         Child(
             "emulator",

@@ -9,10 +9,12 @@ latency request at the end.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import ctypes
 import logging
 import os
+import threading
 from dataclasses import dataclass, field
 from types import TracebackType
 
@@ -24,28 +26,32 @@ MCL_CURRENT = 1
 MCL_FUTURE = 2
 
 
-def lock_memory() -> bool:
-    """mlockall(MCL_CURRENT | MCL_FUTURE): no page faults in the loop later."""
+def lock_memory(*, quiet: bool = False) -> bool:
+    """mlockall(MCL_CURRENT | MCL_FUTURE): no page faults in the loop later (``quiet``: no
+    warning when refused)."""
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
     except OSError:
-        log.warning("real time: no libc, memory not locked")
+        if not quiet:
+            log.warning("real time: no libc, memory not locked")
         return False
     if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
         err = ctypes.get_errno()
-        log.warning("real time: mlockall failed (%s); memory not locked", os.strerror(err))
+        if not quiet:
+            log.warning("real time: mlockall failed (%s); memory not locked", os.strerror(err))
         return False
     return True
 
 
-def pin_process(cpus: set[int]) -> bool:
-    """Pin every thread of this process to ``cpus``."""
+def pin_process(cpus: set[int], *, quiet: bool = False) -> bool:
+    """Pin every thread of this process to ``cpus`` (threads started later inherit it)."""
     try:
         tids = [int(t) for t in os.listdir("/proc/self/task")]
         for tid in tids:
             os.sched_setaffinity(tid, cpus)
     except OSError as exc:
-        log.warning("real time: cannot pin to CPUs %s (%s)", sorted(cpus), exc)
+        if not quiet:
+            log.warning("real time: cannot pin to CPUs %s (%s)", sorted(cpus), exc)
         return False
     return True
 
@@ -105,14 +111,15 @@ class CpuLatencyRequest:
 
     PATH = "/dev/cpu_dma_latency"
 
-    def __init__(self) -> None:
+    def __init__(self, *, quiet: bool = False) -> None:
         self._fd: int | None = None
         try:
             fd = os.open(self.PATH, os.O_WRONLY)
             os.write(fd, (0).to_bytes(4, "little", signed=True))
             self._fd = fd
         except OSError as exc:
-            log.warning("real time: cannot request 0 µs CPU latency via %s (%s)", self.PATH, exc)
+            if not quiet:
+                log.warning("real time: cannot request 0 µs CPU latency via %s (%s)", self.PATH, exc)
 
     @property
     def active(self) -> bool:
@@ -150,14 +157,19 @@ def lower_timer_slack() -> None:
 class RealtimeConfig:
     """The real-time settings of a loop process.
 
+    Real time is the default of every loop process: a loop at normal priority on a small
+    machine misses deadlines as soon as something else wants the CPUs (a browser rendering
+    the dashboard in software took ~1.5 cores and tripped the communication reflex within
+    2 s in the measurements of README's "The HIL runtime"); ``--no-rt`` opts out.
+
     Attributes:
-        enabled: apply them (SCHED_FIFO on every thread, locked memory, the 0 µs CPU
-            latency request); False: normal scheduling.
+        enabled: apply them (SCHED_FIFO on every thread, Zenoh's later ones included,
+            locked memory, the 0 µs CPU latency request); False: normal scheduling.
         cpus: pin every thread of the process to these CPUs (empty: no pinning).
         priority: SCHED_FIFO priority, 1..99.
     """
 
-    enabled: bool = False
+    enabled: bool = True
     cpus: frozenset[int] = field(default_factory=frozenset)
     priority: int = 50
 
@@ -170,22 +182,37 @@ class RealtimeScope:
     """Holds a loop process's real-time settings from ``__enter__`` to ``__exit__``.
 
     Entering lowers the timer slack (always) and, if ``cfg.enabled``, pins the process,
-    holds the 0 µs CPU latency request, puts every thread in SCHED_FIFO and locks memory,
-    and logs one line saying what was applied. Leaving releases the latency request.
+    holds the 0 µs CPU latency request, puts every thread in SCHED_FIFO and locks memory.
+    Threads started later (Zenoh starts some lazily, e.g. on the first query) are put in
+    SCHED_FIFO too: a watcher thread re-scans ``/proc/self/task`` every ``rescan_s``. One
+    line is logged: what was applied, or (a warning) what was refused and what that costs.
+    Leaving stops the watcher and releases the latency request.
 
     Attributes:
-        threads: threads put in SCHED_FIFO (0 where refused or not enabled).
+        threads: threads put in SCHED_FIFO so far (0 where refused or not enabled).
         locked: memory locked.
-        latency: the CPU latency request held.
+        refused: what the system refused (empty: everything applied).
     """
 
-    def __init__(self, cfg: RealtimeConfig, role: str, logger: logging.Logger | None = None) -> None:
+    def __init__(
+        self,
+        cfg: RealtimeConfig,
+        role: str,
+        logger: logging.Logger | None = None,
+        *,
+        rescan_s: float = 0.5,
+    ) -> None:
         self.cfg = cfg
         self.role = role
         self._log = logger or log
         self._latency: CpuLatencyRequest | None = None
+        self._rescan_s = rescan_s
+        self._stop = threading.Event()
+        self._watcher: threading.Thread | None = None
+        self._done: set[int] = set()
         self.threads = 0
         self.locked = False
+        self.refused: list[str] = []
 
     @property
     def latency(self) -> bool:
@@ -197,25 +224,94 @@ class RealtimeScope:
         cfg = self.cfg
         if not cfg.enabled:
             return self
-        if cfg.cpus:
-            pin_process(set(cfg.cpus))
-        self._latency = CpuLatencyRequest()
-        self.threads = make_process_realtime(cfg.priority)
-        self.locked = lock_memory()
-        self._log.info(
-            "%s real time: SCHED_FIFO %d on %d threads, memory locked: %s, 0 µs CPU latency: %s, CPUs %s",
-            self.role,
-            cfg.priority,
-            self.threads,
-            self.locked,
-            self.latency,
-            sorted(cfg.cpus) or "any",
-        )
+        if cfg.cpus and not pin_process(set(cfg.cpus), quiet=True):
+            self.refused.append(f"pinning to CPUs {sorted(cfg.cpus)}")
+        self._latency = CpuLatencyRequest(quiet=True)
+        if not self._latency.active:
+            self.refused.append("the 0 µs CPU latency request (/dev/cpu_dma_latency)")
+        if self._fifo_new_threads() == 0 and not self._done:
+            self.refused.append("SCHED_FIFO (needs root or CAP_SYS_NICE)")
+        else:
+            self._watcher = threading.Thread(target=self._watch, name="rt-watch", daemon=True)
+            self._watcher.start()
+        self.locked = lock_memory(quiet=True)
+        if not self.locked:
+            self.refused.append("locked memory (mlockall; raise RLIMIT_MEMLOCK)")
+        if self.refused:
+            self._log.warning(
+                "%s real time: refused %s; running without them, a loaded machine (e.g. a browser "
+                "on the dashboard) can make it miss deadlines and trip the communication reflex "
+                "(--no-rt silences this)",
+                self.role,
+                ", ".join(self.refused),
+            )
+        else:
+            self._log.info(
+                "%s real time: SCHED_FIFO %d on %d threads (new ones too), memory locked, "
+                "0 µs CPU latency, CPUs %s",
+                self.role,
+                cfg.priority,
+                self.threads,
+                sorted(cfg.cpus) or "any",
+            )
         return self
+
+    def _fifo_new_threads(self) -> int:
+        """SCHED_FIFO for the threads not handled yet; returns how many were changed now."""
+        changed = 0
+        for tid in _thread_ids():
+            if tid in self._done:
+                continue
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(self.cfg.priority))
+            except (OSError, AttributeError):
+                continue  # refused, or the thread ended meanwhile
+            self._done.add(tid)
+            changed += 1
+        self.threads += changed
+        return changed
+
+    def _watch(self) -> None:
+        while not self._stop.wait(self._rescan_s):
+            self._fifo_new_threads()
 
     def __exit__(
         self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None
     ) -> None:
+        self._stop.set()
+        if self._watcher is not None:
+            self._watcher.join(timeout=2.0)
+            self._watcher = None
         if self._latency is not None:
             self._latency.close()
             self._latency = None
+
+
+def _thread_ids() -> list[int]:
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return []
+
+
+def add_rt_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--no-rt`` (real time is the default; ``--rt`` still asks for it) and ``--cpus``."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "--no-rt",
+        dest="rt",
+        action="store_false",
+        help="no SCHED_FIFO, locked memory or 0 µs CPU latency request (default: all three, where permitted)",
+    )
+    group.add_argument("--rt", dest="rt", action="store_true", help="real time (the default)")
+    parser.set_defaults(rt=True)
+    parser.add_argument("--cpus", help="pin the process to these CPUs (e.g. 1 or 0,1)")
+
+
+def rt_from_args(ns: argparse.Namespace, priority: int = 50) -> RealtimeConfig:
+    """The :class:`RealtimeConfig` the options ask for.
+
+    Raises:
+        ParameterError: ``--cpus`` is not a list of CPU numbers.
+    """
+    return RealtimeConfig(enabled=bool(ns.rt), cpus=parse_cpus(ns.cpus), priority=priority)

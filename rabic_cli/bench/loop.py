@@ -38,7 +38,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--model", choices=("fr3", "wmm"), default="fr3")
     parser.add_argument("--json", help="write the figures to this file")
-    parser.add_argument("--rt", action="store_true", help="also ask for real-time scheduling")
+    parser.add_argument(
+        "--no-rt",
+        dest="rt",
+        action="store_false",
+        help="emulator and controller without real-time scheduling (default: as `rabic up`)",
+    )
+    parser.add_argument("--rt", dest="rt", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--dashboard", action="store_true", help="also run with dashboard + browser")
     parser.add_argument("--cfg", action="append", default=[], help="zenoh KEY:VALUE for both processes")
     parser.add_argument("--verbose", action="store_true")

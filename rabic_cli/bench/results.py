@@ -26,7 +26,7 @@ class LoopBenchConfig:
     seconds: float = 60.0
     model: str = "fr3"
     json_path: str | None = None
-    rt: bool = False
+    rt: bool = True
     dashboard: bool = False
     zenoh_cfg: tuple[str, ...] = ()
 
@@ -34,8 +34,8 @@ class LoopBenchConfig:
 def loop_children(cfg: LoopBenchConfig, hub: str, stats: Path, workdir: Path | None = None) -> list[Child]:
     """The emulator (writing ``stats``) and the controller of one measured loop; with
     ``workdir`` their output goes to log files there."""
-    rt_emu = ["--rt", "--cpus", "1"] if cfg.rt else []
-    rt_ctl = ["--rt", "--cpus", "0"] if cfg.rt else []
+    rt_emu = ["--rt", "--cpus", "1"] if cfg.rt else ["--no-rt"]  # as `rabic up`
+    rt_ctl = ["--rt", "--cpus", "0"] if cfg.rt else ["--no-rt"]
     cfg_args = [a for item in cfg.zenoh_cfg for a in ("--cfg", item)]
 
     def log_file(name: str) -> Path | None:

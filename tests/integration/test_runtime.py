@@ -6,8 +6,10 @@ Bounds are generous (the machine is a noisy 2-core VM): the tests check behaviou
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
+import os
 import signal
 import time
 from pathlib import Path
@@ -192,3 +194,33 @@ def test_processes_exit_cleanly_on_sigterm(spawn, hub, zsession) -> None:
     ctl.wait_output("controller stopped", 1.0)
     assert emu.stop() == 0
     emu.wait_output("emulator stopped", 1.0)
+
+
+def _policies(pid: int) -> dict[int, int]:
+    out = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            out[int(tid)] = os.sched_getscheduler(int(tid))
+    return out
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
+def test_loop_processes_are_real_time_by_default_every_thread(spawn, hub, zsession) -> None:
+    """Started with no real-time option, every thread of the emulator and the controller,
+    Zenoh's included and those started after the loop began, runs SCHED_FIFO; `--no-rt`
+    leaves them all at normal priority."""
+    _states, commands, _health, _subs = _observe(zsession)
+    emu, ctl = _start_pair(spawn, hub, miss_limit=100_000)
+    wait_for(lambda: len(commands.snapshot()) > 500, 30.0, "500 commands")
+    for _ in range(3):  # queries make the robot's and the controller's Zenoh runtime do more work
+        list(zsession.get(KEYS.meta, timeout=1.0))
+    time.sleep(1.5)  # the watcher rescans every 0.5 s: threads started by those queries included
+    for proc in (emu, ctl):
+        pol = _policies(proc.popen.pid)
+        assert len(pol) >= 5, (proc.name, pol)
+        assert set(pol.values()) == {os.SCHED_FIFO}, (proc.name, pol)
+    emu.stop()
+    ctl.stop()
+    emu2 = spawn("emulator-nort", "emulator", "--model", "fr3", "--hub", hub, "--no-rt")
+    emu2.wait_output("emulator fr3", 30.0)
+    assert set(_policies(emu2.popen.pid).values()) == {os.SCHED_OTHER}
