@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import subprocess
 import sys
 import tempfile
@@ -25,7 +26,7 @@ from rabic_cli.bench.results import (
 )
 from rabic_cli.bench.udp import ping
 from rabic_contract.clock import summarize_us
-from rabic_contract.proc import free_port, stop_all
+from rabic_contract.proc import Child, free_port, stop_all
 
 log = logging.getLogger("rabic.bench")
 
@@ -46,6 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--rt", dest="rt", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--dashboard", action="store_true", help="also run with dashboard + browser")
+    parser.add_argument(
+        "--load", type=int, default=0, help="N busy processes at normal priority during every measurement"
+    )
     parser.add_argument("--cfg", action="append", default=[], help="zenoh KEY:VALUE for both processes")
     parser.add_argument("--verbose", action="store_true")
 
@@ -60,6 +64,7 @@ def run(ns: argparse.Namespace) -> int:
             rt=ns.rt,
             dashboard=ns.dashboard,
             zenoh_cfg=tuple(ns.cfg),
+            load=ns.load,
         )
     )
 
@@ -108,20 +113,44 @@ def measure_udp(model: str, seconds: float) -> dict[str, Any]:
     return summarize_us(rtt).as_dict()
 
 
-def bench(cfg: LoopBenchConfig) -> int:
-    """Print and optionally write the figures."""
-    with tempfile.TemporaryDirectory(prefix="rabic-bench-") as tmp:
-        result = measure_loop(cfg, Path(tmp))
-    udp = measure_udp(cfg.model, min(cfg.seconds, 20.0))
-    result["udp_baseline_rtt_us"] = udp
-    result["rtt_p50_ratio_vs_udp"] = round(result["rtt_us"]["p50"] / udp["p50"], 2) if udp["p50"] else None
-    if cfg.dashboard:
-        from rabic_cli.bench.dashboard import measure_with_dashboard
+def busy_load(n: int) -> list[Child]:
+    """``n`` processes spinning at normal priority (what else a machine may be doing)."""
+    return [Child(f"load-{i}", [sys.executable, "-c", "while True: pass"]).start() for i in range(n)]
 
+
+def bench(cfg: LoopBenchConfig) -> int:
+    """Print and optionally write the figures: the loop, then, in the same minutes and under
+    the same load, the bare Zenoh floor and the raw-UDP baseline."""
+    from rabic_cli.bench.floor import measure_floor
+
+    load = busy_load(cfg.load)
+    try:
         with tempfile.TemporaryDirectory(prefix="rabic-bench-") as tmp:
-            result = {
-                "without_dashboard": result,
-                "with_dashboard": measure_with_dashboard(cfg, Path(tmp)),
-            }
+            result = measure_loop(cfg, Path(tmp))
+            side_s = min(cfg.seconds, 20.0)
+            floor = measure_floor(
+                side_s, STATE_BYTES[cfg.model], COMMAND_BYTES[cfg.model], Path(tmp), rt=cfg.rt
+            )
+        udp = measure_udp(cfg.model, side_s)
+        result["load_processes"] = cfg.load
+        result["zenoh_floor_rtt_us"] = floor
+        result["rtt_p50_ratio_vs_floor"] = (
+            round(result["rtt_us"]["p50"] / floor["p50"], 2) if floor["p50"] else None
+        )
+        result["udp_baseline_rtt_us"] = udp
+        result["rtt_p50_ratio_vs_udp"] = (
+            round(result["rtt_us"]["p50"] / udp["p50"], 2) if udp["p50"] else None
+        )
+        if cfg.dashboard:
+            from rabic_cli.bench.dashboard import measure_with_dashboard
+
+            with tempfile.TemporaryDirectory(prefix="rabic-bench-") as tmp:
+                result = {
+                    "without_dashboard": result,
+                    "with_dashboard": measure_with_dashboard(cfg, Path(tmp)),
+                }
+    finally:
+        stop_all(load, timeout_s=2)
+    result["loadavg"] = list(os.getloadavg())
     write_json(result, cfg.json_path)
     return 0

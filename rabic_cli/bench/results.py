@@ -29,6 +29,7 @@ class LoopBenchConfig:
     rt: bool = True
     dashboard: bool = False
     zenoh_cfg: tuple[str, ...] = ()
+    load: int = 0
 
 
 def loop_children(cfg: LoopBenchConfig, hub: str, stats: Path, workdir: Path | None = None) -> list[Child]:
