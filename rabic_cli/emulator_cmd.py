@@ -88,7 +88,9 @@ def run(ns: argparse.Namespace) -> int:
             stats_file=ns.stats,
             arm_gravity_compensation=not ns.no_arm_gravity_compensation,
             miss_limit=ns.miss_limit,
-            rt=rt_from_args(ns),
+            # lock-step has no deadline and runs as fast as it can: at SCHED_FIFO it would
+            # take the CPUs from everything else on the machine, so it runs at normal priority
+            rt=rt_from_args(ns) if not ns.lockstep else RealtimeConfig(enabled=False),
         )
     )
 

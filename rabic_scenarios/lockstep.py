@@ -89,6 +89,7 @@ def run_lockstep_pair(
         str(steps),
         "--log",
         str(robot_log),
+        "--no-rt",  # no deadline: as fast as possible, at normal priority
     )
     ctl_cmd = rabic_argv(
         "controller",
@@ -103,6 +104,7 @@ def run_lockstep_pair(
         "--log",
         str(ctrl_log),
         "--scenario-start",
+        "--no-rt",
     )
     if opts.no_obstacle:
         emu_cmd.append("--no-obstacle")
