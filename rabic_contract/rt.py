@@ -43,6 +43,12 @@ def lock_memory(*, quiet: bool = False) -> bool:
     return True
 
 
+def unlock_memory() -> None:
+    """munlockall(): undo :func:`lock_memory`."""
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6", use_errno=True).munlockall()
+
+
 def pin_process(cpus: set[int], *, quiet: bool = False) -> bool:
     """Pin every thread of this process to ``cpus`` (threads started later inherit it)."""
     try:
@@ -186,7 +192,10 @@ class RealtimeScope:
     Threads started later (Zenoh starts some lazily, e.g. on the first query) are put in
     SCHED_FIFO too: a watcher thread re-scans ``/proc/self/task`` every ``rescan_s``. One
     line is logged: what was applied, or (a warning) what was refused and what that costs.
-    Leaving stops the watcher and releases the latency request.
+    Leaving stops the watcher, puts the threads it changed back to their old policy and CPUs,
+    unlocks memory and releases the latency request, so a process that runs a loop in a
+    scope (a test, a benchmark) is what it was afterwards and its later children inherit
+    nothing.
 
     Attributes:
         threads: threads put in SCHED_FIFO so far (0 where refused or not enabled).
@@ -209,7 +218,8 @@ class RealtimeScope:
         self._rescan_s = rescan_s
         self._stop = threading.Event()
         self._watcher: threading.Thread | None = None
-        self._done: set[int] = set()
+        self._done: dict[int, tuple[int, int]] = {}  # tid -> (old policy, old priority)
+        self._old_affinity: set[int] | None = None
         self.threads = 0
         self.locked = False
         self.refused: list[str] = []
@@ -224,8 +234,10 @@ class RealtimeScope:
         cfg = self.cfg
         if not cfg.enabled:
             return self
-        if cfg.cpus and not pin_process(set(cfg.cpus), quiet=True):
-            self.refused.append(f"pinning to CPUs {sorted(cfg.cpus)}")
+        if cfg.cpus:
+            self._old_affinity = os.sched_getaffinity(0)
+            if not pin_process(set(cfg.cpus), quiet=True):
+                self.refused.append(f"pinning to CPUs {sorted(cfg.cpus)}")
         self._latency = CpuLatencyRequest(quiet=True)
         if not self._latency.active:
             self.refused.append("the 0 µs CPU latency request (/dev/cpu_dma_latency)")
@@ -263,10 +275,11 @@ class RealtimeScope:
             if tid in self._done:
                 continue
             try:
+                old = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
                 os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(self.cfg.priority))
             except (OSError, AttributeError):
                 continue  # refused, or the thread ended meanwhile
-            self._done.add(tid)
+            self._done[tid] = old
             changed += 1
         self.threads += changed
         return changed
@@ -282,6 +295,16 @@ class RealtimeScope:
         if self._watcher is not None:
             self._watcher.join(timeout=2.0)
             self._watcher = None
+        for tid, (policy, priority) in self._done.items():
+            with contextlib.suppress(OSError):  # the thread may have ended
+                os.sched_setscheduler(tid, policy, os.sched_param(priority))
+        self._done.clear()
+        if self._old_affinity is not None:
+            pin_process(self._old_affinity, quiet=True)
+            self._old_affinity = None
+        if self.locked:
+            unlock_memory()
+            self.locked = False
         if self._latency is not None:
             self._latency.close()
             self._latency = None

@@ -527,7 +527,7 @@ def test_a_libfranka_reflex_is_reported_and_recovered_only_when_asked(
 ) -> None:
     caplog.set_level(logging.INFO, logger="rabic.bridge")
     robot = ScriptedRobot()
-    cfg = BridgeConfig(robot_ip="scripted", deadline_us=900, miss_limit=100_000)
+    cfg = BridgeConfig(robot_ip="scripted", deadline_us=900, miss_limit=100_000, rt=False)  # in pytest
     session = open_session(ZenohOptions(hub=True, hub_endpoint=hub))
     endpoint = RobotEndpoint(session, robot.meta, CommandLease())
     bridge = FrankaBridge(robot, endpoint, cfg)

@@ -65,3 +65,28 @@ def test_a_refusal_is_one_warning_line_naming_what_and_the_cost() -> None:
     assert "refused" in warnings[0] and "SCHED_FIFO" in warnings[0] and "reflex" in warnings[0], warnings
     assert "--no-rt" in warnings[0]
     assert "FIFO 0 OF" in out
+
+
+RESTORE = r"""
+import os, threading
+from rabic_contract.rt import RealtimeConfig, RealtimeScope
+before = os.sched_getscheduler(0), os.sched_getaffinity(0)
+with RealtimeScope(RealtimeConfig(cpus=frozenset({0})), "test loop", rescan_s=0.1):
+    inside = os.sched_getscheduler(0), os.sched_getaffinity(0)
+after = os.sched_getscheduler(0), os.sched_getaffinity(0)
+print(before == after, inside[0] == os.SCHED_FIFO, inside[1] == {0})
+"""
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
+def test_leaving_the_scope_restores_policy_and_cpus() -> None:
+    """A loop run in a scope (a test, a benchmark in-process) leaves the process as it was:
+    children started afterwards inherit no SCHED_FIFO."""
+    out = subprocess.run(
+        [sys.executable, "-c", RESTORE],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+    )
+    assert out.stdout.split() == ["True", "True", "True"], out.stdout + out.stderr
