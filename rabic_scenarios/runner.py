@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
@@ -141,6 +142,8 @@ def finish_run(run: FinishedRun, out_dir: Path | None) -> dict[str, Any]:
         "realtime_factor": round(run.duration_s / run.wall_s, 2) if run.wall_s > 0 else None,
         "joint_names": list(meta.joint_names),
         "gravity_compensated": meta.gravity_compensated,
+        # the metrics are deterministic for one MuJoCo (and numpy) build only
+        "versions": {name: version(name) for name in ("mujoco", "numpy")},
         **run.robot_description,
     }
     metrics.update(compute_metrics(log, meta.period_s))
