@@ -133,9 +133,11 @@ class RobotSideLog:
     def __init__(self, backend: Any, steps: int, dof: int) -> None:
         self.backend = backend
         self.log = RunLog(steps=steps, dof=dof, n_terms=1)
+        self.wall_ns = np.zeros(steps, dtype=np.int64)  # when each state was about to go out
 
     def __call__(self, seq: int, state: RobotState) -> None:
         if seq < self.log.steps:
+            self.wall_ns[seq] = time.monotonic_ns()
             self.log.record_state(seq, state)
             if seq % SCENE_DECIMATION == 0:
                 self.log.scene.append(self.backend.scene_observation())
@@ -144,6 +146,7 @@ class RobotSideLog:
         """Write :data:`ROBOT_FIELDS` and the scene observations (JSON) to an .npz file."""
         arrays: dict[str, Any] = {name: getattr(self.log, name) for name in ROBOT_FIELDS}
         arrays["scene"] = np.array(json.dumps(self.log.scene, default=_jsonable))
+        arrays["wall_ns"] = self.wall_ns  # CLOCK_MONOTONIC [ns]: the exchange's pace
         np.savez(path, **arrays)
 
 
