@@ -171,15 +171,22 @@ def test_bad_input_and_clients_leave_the_others_served(spawn, hub, zsession) -> 
             assert gt.transforms not in {c["topic"] for c in first.channels.values()}, "no 3D without a model"
             first.subscribe({FR3.transforms, gt.joint_states})
             second.subscribe({FR3.transforms, FR3.scene})
-            # the ghost robot's states, and garbage on fr3's monitor stream
+            # the ghost robot's states (until the subscription has reached the server), and
+            # garbage on fr3's monitor stream
             pub = zsession.declare_publisher(keys.monitor)
-            for k in range(5):
-                st = RobotState(dof=6, tick=k, time_s=k * 1e-3, q_rad=np.full(6, 0.1 * k))
-                pub.put(encode_state(StateMsg("ghost", k, time.monotonic_ns(), st)))
             zsession.put(RobotKeys.for_robot("fr3").monitor, b"\x00not msgpack")
-            a = first.pump(3.0)
-            assert any(r.topic == gt.joint_states for r in a), "the unknown model's joints are served"
-            assert any(r.topic == FR3.transforms for r in a)
+            a: list = []
+            tick = [0]
+
+            def ghost_and_fr3_seen() -> bool:
+                k = tick[0] = tick[0] + 1
+                st = RobotState(dof=6, tick=k, time_s=k * 1e-3, q_rad=np.full(6, 0.01 * k))
+                pub.put(encode_state(StateMsg("ghost", k, time.monotonic_ns(), st)))
+                a.extend(first.pump(0.2))
+                topics = {r.topic for r in a}
+                return gt.joint_states in topics and FR3.transforms in topics
+
+            wait_for(ghost_and_fr3_seen, 60.0, "the unknown model's joints and fr3's transforms")
             # the first client vanishes mid-stream (no close handshake): the second goes on
             first.ws.socket.close()
             second.pump(0.5)
