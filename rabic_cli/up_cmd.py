@@ -1,7 +1,9 @@
-"""`rabic up`: emulator, controller (and dashboard) as separate processes, one summary."""
+"""`rabic up`: emulator, controller (and dashboard, Foxglove server, recorder) as separate
+processes, one summary."""
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import logging
 import signal
@@ -12,12 +14,18 @@ from types import FrameType
 
 import zenoh
 
-from rabic_cli.procs import Child, rabic_argv, stop_all, wait_any
 from rabic_contract.codec import decode_health
 from rabic_contract.errors import DecodeError
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import HealthMsg
-from rabic_contract.zenoh_config import DEFAULT_HUB_ENDPOINT, ZenohOptions, open_session
+from rabic_contract.proc import Child, rabic_argv, stop_all, wait_any
+from rabic_contract.zenoh_config import (
+    DEFAULT_HUB_ENDPOINT,
+    ZenohOptions,
+    add_zenoh_arguments,
+    open_session,
+    zenoh_argv,
+)
 from rabic_scenarios.catalog import scenario_for
 
 log = logging.getLogger("rabic.up")
@@ -29,7 +37,7 @@ class UpConfig:
 
     Attributes:
         zenoh_argv: zenoh options for every child (empty: the local default hub).
-        rt: real-time scheduling for both loops, each pinned to its own CPU.
+        rt: real-time scheduling for both loops, each pinned to its own CPU (the default).
         duration_s: stop by itself after this long (None: until Ctrl-C / SIGTERM).
     """
 
@@ -38,11 +46,59 @@ class UpConfig:
     scenario: str | None = None
     controller: str = "rabic"
     dashboard: bool = True
-    rt: bool = False
+    rt: bool = True
     duration_s: float | None = None
     zenoh_argv: list[str] = field(default_factory=list)
     record: str | None = None
     dashboard_port: int = 8080
+    foxglove: bool = False
+    foxglove_port: int = 8765
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `rabic up`."""
+    parser.add_argument("--model", choices=("fr3", "wmm"), default="fr3")
+    parser.add_argument("--robot", help="robot id (default: the model name)")
+    parser.add_argument("--scenario", help="scenario (default: D on the FR3, B.3 on the WMM)")
+    parser.add_argument("--controller", choices=("rabic", "pd"), default="rabic")
+    parser.add_argument("--no-dashboard", action="store_true")
+    parser.add_argument("--port", type=int, default=8080, help="dashboard port")
+    parser.add_argument(
+        "--no-rt",
+        dest="rt",
+        action="store_false",
+        help="emulator and controller without real-time scheduling (default: SCHED_FIFO, "
+        "locked memory, 0 µs CPU latency, each pinned to its own CPU)",
+    )
+    parser.add_argument("--rt", dest="rt", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--duration", type=float, help="stop after this many seconds")
+    parser.add_argument("--record", help="record every message to this MCAP file")
+    parser.add_argument(
+        "--foxglove", action="store_true", help="also serve the robot live to Foxglove (rabic foxglove)"
+    )
+    parser.add_argument("--foxglove-port", type=int, default=8765, help="Foxglove WebSocket port")
+    parser.add_argument("--verbose", action="store_true")
+    add_zenoh_arguments(parser)
+
+
+def run(ns: argparse.Namespace) -> int:
+    """Entry point of `rabic up`."""
+    return up(
+        UpConfig(
+            model=ns.model,
+            robot_id=ns.robot,
+            scenario=ns.scenario,
+            controller=ns.controller,
+            dashboard=not ns.no_dashboard,
+            rt=ns.rt,
+            duration_s=ns.duration,
+            zenoh_argv=zenoh_argv(ns),
+            record=ns.record,
+            dashboard_port=ns.port,
+            foxglove=ns.foxglove,
+            foxglove_port=ns.foxglove_port,
+        )
+    )
 
 
 def _hub_of(argv: list[str]) -> str:
@@ -68,14 +124,14 @@ def summary_lines(h: HealthMsg | None, seconds: float) -> list[str]:
     ]
 
 
-def run(cfg: UpConfig) -> int:
+def up(cfg: UpConfig) -> int:
     """Start everything, print what runs where, stop all cleanly on a signal."""
     scenario = scenario_for(cfg.model, cfg.scenario)
     robot = cfg.robot_id or cfg.model
     zargs = list(cfg.zenoh_argv)
     hub = _hub_of(zargs)
-    rt_emu = ["--rt", "--cpus", "1"] if cfg.rt else []
-    rt_ctl = ["--rt", "--cpus", "0"] if cfg.rt else []
+    rt_emu = ["--rt", "--cpus", "1"] if cfg.rt else ["--no-rt"]
+    rt_ctl = ["--rt", "--cpus", "0"] if cfg.rt else ["--no-rt"]
     children = [
         Child(
             "emulator",
@@ -110,6 +166,13 @@ def run(cfg: UpConfig) -> int:
     if cfg.dashboard:
         children.append(
             Child("dashboard", rabic_argv("dashboard", "--robot", robot, "--port", str(port), *zargs))
+        )
+    if cfg.foxglove:
+        children.append(
+            Child(
+                "foxglove",
+                rabic_argv("foxglove", "--robot", robot, "--port", str(cfg.foxglove_port), *zargs),
+            )
         )
     if cfg.record:  # first started, last stopped: it records the whole run
         children.insert(
@@ -149,6 +212,8 @@ def run(cfg: UpConfig) -> int:
             print(f"  controller pid {role['controller'].pid}: {cfg.controller}")
             if cfg.dashboard:
                 print(f"  dashboard  pid {role['dashboard'].pid}: http://127.0.0.1:{port}")
+            if cfg.foxglove:
+                print(f"  foxglove   pid {role['foxglove'].pid}: ws://127.0.0.1:{cfg.foxglove_port}")
             if cfg.record:
                 print(f"  recorder   pid {role['recorder'].pid}: {cfg.record}")
             print("  Ctrl-C stops everything", flush=True)

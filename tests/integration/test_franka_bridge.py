@@ -16,7 +16,6 @@ import logging
 import math
 import re
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -29,7 +28,6 @@ import numpy as np
 import pytest
 import zenoh
 
-from controller_service.node import control_request, fetch_meta
 from controller_service.params import RabicParams, load_shipped
 from controller_service.trajectories import paper_fr3_trajectory
 from franka_bridge.bridge import FrankaBridge
@@ -38,13 +36,14 @@ from franka_bridge.franka_backend import RobotFault, fr3_meta
 from franka_bridge.record import ACTION_CODES, OUTCOME_HIT, OUTCOME_MISS, PHASE_CODES
 from franka_bridge.sim import SCENARIO_D_Q0_rad, random_loopback_addresses
 from franka_bridge.supervisor import Action, Phase
+from rabic_contract.client import control_request, fetch_meta
 from rabic_contract.codec import CommandEncoder, decode_health, decode_state
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import REFLEX_COMMUNICATION, HealthMsg, StateMsg
 from rabic_contract.robot import RobotState
 from rabic_contract.zenoh_config import ZenohOptions, open_session
-from robot_emulator.endpoint import RobotEndpoint
-from robot_emulator.lease import CommandLease
+from robot_runtime.endpoint import RobotEndpoint
+from robot_runtime.lease import CommandLease
 from tests.integration.conftest import Collector, Proc, wait_for
 
 pylibfranka = pytest.importorskip("pylibfranka", reason="the bridge needs pylibfranka (test extra)")
@@ -78,16 +77,10 @@ def franky_sim(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Frank
     Indirect parameter: the simulator's speed (fraction of real time, default 1).
     """
     speed = float(getattr(request, "param", 1.0))
-    log_path = tmp_path / "franky-sim.log"
-    with open(log_path, "w") as fh:
-        popen = subprocess.Popen(
-            [sys.executable, "-m", "franka_bridge.sim", "--hostname", "auto", "--speed", str(speed)],
-            stdout=fh,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-    proc = Proc("franky-sim", popen, log_path)
+    argv = [sys.executable, "-m", "franka_bridge.sim", "--hostname", "auto", "--speed", str(speed)]
+    proc = Proc("franky-sim", argv, tmp_path / "franky-sim.log")
     try:
+        proc.start()
         proc.wait_output("franky-sim ready at", 120)
         m = re.search(r"franky-sim ready at (\S+)", proc.output())
         assert m is not None
@@ -144,12 +137,7 @@ def robot_ok(replies: list[Any], verb: str) -> None:
 
 
 def theta_d(t_s: np.ndarray) -> np.ndarray:
-    ev = paper_fr3_trajectory().evaluator()
-    out = np.zeros((t_s.size, 7))
-    for i, t in enumerate(t_s):
-        ev.evaluate(float(t))
-        out[i] = ev.q
-    return out
+    return paper_fr3_trajectory().positions(t_s)
 
 
 def stick_error_rad() -> np.ndarray:
@@ -539,7 +527,7 @@ def test_a_libfranka_reflex_is_reported_and_recovered_only_when_asked(
 ) -> None:
     caplog.set_level(logging.INFO, logger="rabic.bridge")
     robot = ScriptedRobot()
-    cfg = BridgeConfig(robot_ip="scripted", deadline_us=900, miss_limit=100_000)
+    cfg = BridgeConfig(robot_ip="scripted", deadline_us=900, miss_limit=100_000, rt=False)  # in pytest
     session = open_session(ZenohOptions(hub=True, hub_endpoint=hub))
     endpoint = RobotEndpoint(session, robot.meta, CommandLease())
     bridge = FrankaBridge(robot, endpoint, cfg)

@@ -10,8 +10,9 @@ import pytest
 
 from rabic_contract.errors import ParameterError
 from rabic_contract.robot import RobotBackend, RobotState, model_hash
-from robot_emulator import FR3Emulator, FR3SceneParams, fr3_model
-from robot_emulator.fr3 import FR3_SCENARIO_C_Q0_rad
+from robot_emulator import fr3_model
+from robot_emulator.fr3 import FR3_SCENARIO_C_Q0_rad, FR3Emulator
+from robot_emulator.scenes import FR3SceneParams
 
 PAPER_POSE = np.array([0, 0, 1.7, -2.35, 0, 2.35, 0.23])
 KP_C = np.array([31.2, 9.6, 9.6, 16.8, 16.8, 16.8, 1.15])
@@ -148,8 +149,8 @@ def test_bad_command_raises_and_changes_nothing(free_fr3: FR3Emulator, bad: np.n
 
 
 def _run_into_box(robot: FR3Emulator, n: int) -> tuple[list[RobotState], list[dict[str, object]]]:
-    """PD from θ1 = −0.36 rad toward −0.6 rad: the wrist runs into the box."""
-    q0 = np.array([-0.36, *FR3_SCENARIO_C_Q0_rad[1:]])
+    """PD from θ1 = −0.26 rad toward −0.6 rad: the wrist runs into the box."""
+    q0 = np.array([-0.26, *FR3_SCENARIO_C_Q0_rad[1:]])
     st = robot.reset(q0)
     target = q0.copy()
     target[0] = -0.6
@@ -166,7 +167,7 @@ def test_tau_ext_sign_pushing_obstacle_with_negative_joint1(fr3: FR3Emulator) ->
     contact = [s for s in states if s.contact_force_N > 0]
     assert contact, "the arm never reached the box"
     first = contact[0]
-    assert first.q_rad[0] < -0.38  # box face at θ1 ≈ −0.40 rad
+    assert first.q_rad[0] < -0.28  # box face at θ1 ≈ −0.30 rad
     before = [s for s in states if s.tick < first.tick]
     assert all(np.all(s.tau_ext_Nm == 0) for s in before)
     # robot-on-environment positive: pushing while moving joint 1 negative -> τext1 < 0

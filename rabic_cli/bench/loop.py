@@ -1,0 +1,156 @@
+"""`rabic bench loop`: the real closed loop at 1 kHz with separate processes, plus a raw-UDP
+baseline measured in the same run (and, with ``--dashboard``, the same loop with a
+dashboard and a headless browser attached)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import psutil
+
+from rabic_cli.bench.results import (
+    LoopBenchConfig,
+    cpu_percent,
+    cpu_s,
+    loop_children,
+    loop_figures,
+    write_json,
+)
+from rabic_cli.bench.udp import ping
+from rabic_contract.clock import summarize_us
+from rabic_contract.proc import Child, free_port, stop_all
+
+log = logging.getLogger("rabic.bench")
+
+STATE_BYTES = {"fr3": 659, "wmm": 803}  # encoded state size (ping)
+COMMAND_BYTES = {"fr3": 151, "wmm": 167}  # encoded command size (pong)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `rabic bench loop`."""
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--model", choices=("fr3", "wmm"), default="fr3")
+    parser.add_argument("--json", help="write the figures to this file")
+    parser.add_argument(
+        "--no-rt",
+        dest="rt",
+        action="store_false",
+        help="emulator and controller without real-time scheduling (default: as `rabic up`)",
+    )
+    parser.add_argument("--rt", dest="rt", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--dashboard", action="store_true", help="also run with dashboard + browser")
+    parser.add_argument(
+        "--load", type=int, default=0, help="N busy processes at normal priority during every measurement"
+    )
+    parser.add_argument("--cfg", action="append", default=[], help="zenoh KEY:VALUE for both processes")
+    parser.add_argument("--verbose", action="store_true")
+
+
+def run(ns: argparse.Namespace) -> int:
+    """Entry point of `rabic bench loop`."""
+    return bench(
+        LoopBenchConfig(
+            seconds=ns.seconds,
+            model=ns.model,
+            json_path=ns.json,
+            rt=ns.rt,
+            dashboard=ns.dashboard,
+            zenoh_cfg=tuple(ns.cfg),
+            load=ns.load,
+        )
+    )
+
+
+def measure_loop(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any]:
+    """One closed-loop run: emulator + controller, real time, ``cfg.seconds`` long."""
+    stats = workdir / "stats.npz"
+    children = loop_children(cfg, f"tcp/127.0.0.1:{free_port()}", stats)
+    try:
+        for c in children:
+            c.start()
+        time.sleep(2.0)  # discovery, meta, lease (the loop counts only once driven)
+        procs = {c.name: psutil.Process(c.pid) for c in children}
+        c0 = {name: cpu_s(p) for name, p in procs.items()}
+        w0 = time.monotonic()
+        time.sleep(cfg.seconds)
+        c1 = {name: cpu_s(p) for name, p in procs.items()}
+        wall = time.monotonic() - w0
+    finally:
+        stop_all(children, timeout_s=10)
+    return {
+        "seconds": cfg.seconds,
+        "model": cfg.model,
+        "rt": cfg.rt,
+        "zenoh_cfg": list(cfg.zenoh_cfg),
+        **loop_figures(stats),
+        "cpu_percent": cpu_percent(c0, c1, wall),
+    }
+
+
+def measure_udp(model: str, seconds: float) -> dict[str, Any]:
+    """The raw-UDP ping-pong with the loop's payload sizes."""
+    port = free_port()
+    echo = subprocess.Popen(
+        [sys.executable, "-m", "rabic_cli.bench.udp", "echo", str(port), str(COMMAND_BYTES[model])]
+    )
+    try:
+        time.sleep(0.5)
+        rtt = ping(port, STATE_BYTES[model], seconds)
+    finally:
+        try:
+            echo.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            echo.kill()
+            echo.wait()
+    return summarize_us(rtt).as_dict()
+
+
+def busy_load(n: int) -> list[Child]:
+    """``n`` processes spinning at normal priority (what else a machine may be doing)."""
+    return [Child(f"load-{i}", [sys.executable, "-c", "while True: pass"]).start() for i in range(n)]
+
+
+def bench(cfg: LoopBenchConfig) -> int:
+    """Print and optionally write the figures: the loop, then, in the same minutes and under
+    the same load, the bare Zenoh floor and the raw-UDP baseline."""
+    from rabic_cli.bench.floor import measure_floor
+
+    load = busy_load(cfg.load)
+    try:
+        with tempfile.TemporaryDirectory(prefix="rabic-bench-") as tmp:
+            result = measure_loop(cfg, Path(tmp))
+            side_s = min(cfg.seconds, 20.0)
+            floor = measure_floor(
+                side_s, STATE_BYTES[cfg.model], COMMAND_BYTES[cfg.model], Path(tmp), rt=cfg.rt
+            )
+        udp = measure_udp(cfg.model, side_s)
+        result["load_processes"] = cfg.load
+        result["zenoh_floor_rtt_us"] = floor
+        result["rtt_p50_ratio_vs_floor"] = (
+            round(result["rtt_us"]["p50"] / floor["p50"], 2) if floor["p50"] else None
+        )
+        result["udp_baseline_rtt_us"] = udp
+        result["rtt_p50_ratio_vs_udp"] = (
+            round(result["rtt_us"]["p50"] / udp["p50"], 2) if udp["p50"] else None
+        )
+        if cfg.dashboard:
+            from rabic_cli.bench.dashboard import measure_with_dashboard
+
+            with tempfile.TemporaryDirectory(prefix="rabic-bench-") as tmp:
+                result = {
+                    "without_dashboard": result,
+                    "with_dashboard": measure_with_dashboard(cfg, Path(tmp)),
+                }
+    finally:
+        stop_all(load, timeout_s=2)
+    result["loadavg"] = list(os.getloadavg())
+    write_json(result, cfg.json_path)
+    return 0
