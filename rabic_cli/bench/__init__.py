@@ -14,6 +14,7 @@ BENCHMARKS = (
     ("controller", "rabic_cli.bench.controller", "µs per control step, RABIC and PD, 7 and 9 joints"),
     ("loop", "rabic_cli.bench.loop", "the real closed loop at 1 kHz, separate processes"),
     ("lockstep", "rabic_cli.bench.lockstep", "lock-step steps per second, in-process and over Zenoh"),
+    ("soak", "rabic_cli.bench.soak", "a long closed-loop run (+ dashboard, recorder), a row per minute"),
     ("bridge", "rabic_cli.bench.bridge", "the FR3 bridge on franky-sim: over Zenoh vs in the bridge"),
 )
 

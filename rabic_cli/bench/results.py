@@ -31,9 +31,11 @@ class LoopBenchConfig:
     zenoh_cfg: tuple[str, ...] = ()
 
 
-def loop_children(cfg: LoopBenchConfig, hub: str, stats: Path, workdir: Path | None = None) -> list[Child]:
-    """The emulator (writing ``stats``) and the controller of one measured loop; with
-    ``workdir`` their output goes to log files there."""
+def loop_children(
+    cfg: LoopBenchConfig, hub: str, stats: Path | None, workdir: Path | None = None
+) -> list[Child]:
+    """The emulator (writing ``stats``, if given) and the controller of one measured loop;
+    with ``workdir`` their output goes to log files there."""
     rt_emu = ["--rt", "--cpus", "1"] if cfg.rt else []
     rt_ctl = ["--rt", "--cpus", "0"] if cfg.rt else []
     cfg_args = [a for item in cfg.zenoh_cfg for a in ("--cfg", item)]
@@ -41,7 +43,8 @@ def loop_children(cfg: LoopBenchConfig, hub: str, stats: Path, workdir: Path | N
     def log_file(name: str) -> Path | None:
         return None if workdir is None else workdir / f"{name}.log"
 
-    emu_argv = rabic_argv("emulator", "--model", cfg.model, "--stats", str(stats), "--hub", hub, *rt_emu)
+    stats_args = [] if stats is None else ["--stats", str(stats)]
+    emu_argv = rabic_argv("emulator", "--model", cfg.model, *stats_args, "--hub", hub, *rt_emu)
     ctl_argv = rabic_argv("controller", "--robot", cfg.model, "--hub", hub, *rt_ctl)
     return [
         Child("emulator", [*emu_argv, *cfg_args], log_file("emulator")),

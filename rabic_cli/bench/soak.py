@@ -1,0 +1,417 @@
+"""`rabic bench soak --minutes M [--dashboard] [--record FILE] [--model fr3|wmm] [--json FILE]`:
+the closed loop for a long time, one row of figures per minute.
+
+The emulator and the controller run as separate processes in real time (as in `rabic
+bench loop`), the scenario's trajectory running on: the FR3's scenario D sweep is
+periodic; on the WMM (scenario B.3, 6.5 s) the soak restarts the scenario each period
+through the robot's control key (``restart_scenario``), as a user would. With ``--record``
+`rabic record` writes every message to an MCAP file; with ``--dashboard`` `rabic
+dashboard` runs with a headless chromium on its page, both pinned to one CPU and niced as
+in `rabic bench loop --dashboard` (:mod:`rabic_cli.bench.dashboard`).
+
+Every row (``--row-seconds``, default 60): cycles, misses, longest miss run, lowest
+success rate, reflex trips, round trip p50/p99/max (:class:`~.soak_watch.HealthTally`
+says how they are composed from the robot's 10 Hz health), CPU and RSS of every process
+(the browser with all its processes, ``bench`` is this process), the largest |φ̂| and ψ̂
+per joint, and the recording's recorded / published counts per kind (published: the
+senders' ``seq`` span over what was recorded). At the end (or on Ctrl-C): the summary
+with the issue's goals, a PNG of the series and the JSON; the recording is read back
+whole with :func:`rabic_recorder.recorder.read_recording` (what `rabic replay` reads).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import signal
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import zenoh
+
+from rabic_cli.bench.results import LoopBenchConfig, loop_children, write_json
+from rabic_cli.bench.soak_report import goals, row_line, summarize, summary_lines, write_figure
+from rabic_cli.bench.soak_watch import EstimatePeaks, HealthTally, ProcessSampler, RecordingTail, SeqCount
+from rabic_contract.client import control_request
+from rabic_contract.errors import ParameterError
+from rabic_contract.keys import RobotKeys
+from rabic_contract.messages import REFLEX_COMMUNICATION, VERB_RECOVER, VERB_RESTART_SCENARIO, HealthMsg
+from rabic_contract.proc import Child, ChildError, free_port, rabic_argv, stop_all
+from rabic_contract.zenoh_config import ZenohOptions, open_session
+
+TAIL_PERIOD_S = 2.0
+"""How often the recording is followed (small reads: no burst of CPU next to the loop)."""
+START_TIMEOUT_S = 60.0
+"""Wait this long for the loop to be driven, the recorder and the dashboard to be ready."""
+PAGE_TIMEOUT_S = 120.0
+"""And for the browser's page to show the robot and the controller live."""
+RECORDING_LOG = "recording robot"
+"""What `rabic record` logs once it is subscribed."""
+
+
+@dataclass(frozen=True, slots=True)
+class SoakConfig:
+    """What `rabic bench soak` was asked to run.
+
+    Attributes:
+        minutes: how long [min] (a float: tests run a fraction).
+        model: ``fr3`` (scenario D) or ``wmm`` (scenario B.3, restarted each period).
+        dashboard: also run the dashboard with a headless chromium on its page.
+        record: also record every message to this MCAP file.
+        json_path: write the rows and the summary here.
+        png_path: the figure (default: next to ``json_path``, else ``soak-{model}.png``).
+        row_s: seconds per row [s].
+        warmup_s: RSS growth is measured from the first row ending after this [s].
+        rt: ``--rt`` for the emulator and the controller (as `rabic bench loop --rt`).
+        logs: keep the processes' logs in this directory (default: a temporary one).
+    """
+
+    minutes: float
+    model: str = "fr3"
+    dashboard: bool = False
+    record: Path | None = None
+    json_path: str | None = None
+    png_path: Path | None = None
+    row_s: float = 60.0
+    warmup_s: float = 60.0
+    rt: bool = False
+    logs: Path | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.minutes) and self.minutes > 0):
+            raise ParameterError("minutes", f"is {self.minutes}", "a duration > 0 [min]")
+        if self.model not in ("fr3", "wmm"):
+            raise ParameterError("model", f"is {self.model!r}", "fr3 or wmm")
+        if not 1.0 <= self.row_s <= 3600.0:
+            raise ParameterError("row-seconds", f"is {self.row_s}", "1 to 3600 [s]")
+
+    @property
+    def figure_path(self) -> Path:
+        """Where the PNG goes."""
+        if self.png_path is not None:
+            return self.png_path
+        if self.json_path:
+            return Path(self.json_path).with_suffix(".png")
+        return Path(f"soak-{self.model}.png")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `rabic bench soak`."""
+    parser.add_argument("--minutes", type=float, required=True, help="how long [min] (e.g. 30, or 2)")
+    parser.add_argument("--model", choices=("fr3", "wmm"), default="fr3")
+    parser.add_argument("--dashboard", action="store_true", help="also the dashboard + a headless chromium")
+    parser.add_argument("--record", help="also record every message to this MCAP file")
+    parser.add_argument("--json", help="write the rows and the summary to this file")
+    parser.add_argument("--png", help="the figure (default: next to --json, else soak-MODEL.png)")
+    parser.add_argument("--row-seconds", type=float, default=60.0, help="seconds per row (default: 60)")
+    parser.add_argument("--warmup-seconds", type=float, default=60.0, help="RSS growth counts after this")
+    parser.add_argument("--rt", action="store_true", help="real-time scheduling for emulator and controller")
+    parser.add_argument("--logs", help="keep the processes' logs in this directory")
+    parser.add_argument("--verbose", action="store_true")
+
+
+def run(ns: argparse.Namespace) -> int:
+    """Entry point of `rabic bench soak`."""
+    cfg = SoakConfig(
+        minutes=ns.minutes,
+        model=ns.model,
+        dashboard=ns.dashboard,
+        record=Path(ns.record) if ns.record else None,
+        json_path=ns.json,
+        png_path=Path(ns.png) if ns.png else None,
+        row_s=ns.row_seconds,
+        warmup_s=ns.warmup_seconds,
+        rt=ns.rt,
+        logs=Path(ns.logs) if ns.logs else None,
+    )
+    if cfg.logs is not None:
+        cfg.logs.mkdir(parents=True, exist_ok=True)
+        result = soak(cfg, cfg.logs)
+    else:
+        with tempfile.TemporaryDirectory(prefix="rabic-soak-") as tmp:
+            result = soak(cfg, Path(tmp))
+    return 0 if result["completed"] else 1
+
+
+def _check_alive(children: list[Child]) -> None:
+    for c in children:
+        if not c.alive():
+            raise ChildError(f"{c.name} exited ({c.returncode}):\n{c.output()[-2000:]}")
+
+
+class _Recovery:
+    """Sends ``recover`` when the robot is in a communication reflex, as a user of a real
+    FR3 does (the soak runs on; every trip is counted in its row), at most once a second."""
+
+    def __init__(self, session: zenoh.Session, robot: str) -> None:
+        self.session = session
+        self.robot = robot
+        self.sent = 0
+        self._last_ns = 0
+
+    def __call__(self, h: HealthMsg | None) -> bool:
+        """Whether ``h`` shows a reflex (a recover was sent, unless one just was)."""
+        if h is None or not h.reflex:
+            return False
+        now = time.monotonic_ns()
+        if h.reflex_reason == REFLEX_COMMUNICATION and now - self._last_ns > 1_000_000_000:
+            control_request(self.session, self.robot, "soak", VERB_RECOVER, timeout_s=1.0)
+            self.sent += 1
+            self._last_ns = now
+        return True
+
+
+def _wait_driven(tally: HealthTally, children: list[Child], recovery: _Recovery, timeout_s: float) -> None:
+    """Until the controller drives the robot, out of any reflex (the start-up, a burst of
+    imports and JIT-free first calls, can trip one on a loaded machine)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        h = tally.last
+        if h is not None and h.lease_holder and h.cycles > 0 and not recovery(h):
+            return
+        _check_alive(children)
+        if time.monotonic() > deadline:
+            raise ChildError(f"the controller did not drive the robot within {timeout_s:.0f} s")
+        time.sleep(0.1)
+
+
+def _start_dashboard(model: str, hub: str, workdir: Path) -> list[Child]:
+    """`rabic dashboard` and a headless chromium on its page, pinned and niced; returns
+    both once the page shows the robot and the controller live."""
+    from dashboard.headless import READY_LINE, require_chromium
+    from rabic_cli.bench.dashboard import LISTENING, pinned, ui_cpus
+
+    require_chromium()
+    ui = ui_cpus(os.sched_getaffinity(0))
+    dash = Child(
+        "dashboard",
+        pinned(ui, rabic_argv("dashboard", "--robot", model, "--port", "0", "--hub", hub)),
+        workdir / "dashboard.log",
+    ).start()
+    m = dash.wait_for(LISTENING, START_TIMEOUT_S)
+    url = f"http://{m.group(1)}:{m.group(2)}/"
+    browser = Child(
+        "browser", pinned(ui, [sys.executable, "-m", "dashboard.headless", url]), workdir / "browser.log"
+    )
+    browser.start()
+    try:
+        browser.wait_for(READY_LINE, PAGE_TIMEOUT_S)
+    except ChildError:
+        stop_all([dash, browser])
+        raise
+    return [dash, browser]
+
+
+def check_recording(path: Path) -> dict[str, Any]:
+    """Read the whole recording back as `rabic replay` does: whether it is complete, and
+    per kind the raw messages recorded against those published over the recorded span;
+    plus the recorder's own summary (its ``seq`` gap counts)."""
+    from mcap.reader import make_reader
+
+    from rabic_recorder.recorder import STREAMS, ReadResult, read_recording
+
+    res = ReadResult()
+    kinds = {k: SeqCount() for k in STREAMS}
+    for msg in read_recording(path, res, raw=True):
+        if msg.kind in kinds:
+            kinds[msg.kind].add(msg.sequence)
+    recorder_summary: dict[str, Any] = {}
+    with contextlib.suppress(Exception), open(path, "rb") as fh:
+        for md in make_reader(fh).iter_metadata():
+            if md.name == "rabic.recording":
+                recorder_summary = {k: json.loads(v) for k, v in md.metadata.items()}
+    return {
+        "path": str(path),
+        "complete": res.complete,
+        "error": res.error,
+        "MB": round(path.stat().st_size / 1e6, 1),
+        "kinds": {k: c.as_dict() for k, c in kinds.items()},
+        "recorder_summary": recorder_summary,
+    }
+
+
+class _Stop:
+    """SIGINT/SIGTERM end the soak early (with the summary)."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signal: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _Stop:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self._old[s] = signal.signal(s, self._on_signal)
+        return self
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        del frame
+        self.signal = signum
+        self.event.set()
+
+    def __exit__(self, *exc: object) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+
+def _row(
+    index: int,
+    t0_ns: int,
+    now_ns: int,
+    row_start_ns: int,
+    tally: HealthTally,
+    peaks: EstimatePeaks,
+    sampler: ProcessSampler,
+    tail: RecordingTail | None,
+) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "index": index,
+        "t_end_s": round((now_ns - t0_ns) * 1e-9, 2),
+        "seconds": round((now_ns - row_start_ns) * 1e-9, 2),
+        **tally.take_row(),
+        **peaks.take_row(),
+        **sampler.take_row(now_ns),
+        "load_average_1min": round(os.getloadavg()[0], 2),
+    }
+    if tail is not None:
+        tail.poll()
+        row["recording"] = tail.counts()
+    return row
+
+
+def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
+    """Run the soak; print a line per row and the summary; write the PNG and the JSON.
+
+    Returns the JSON document (``completed``: it ran the full time).
+    """
+    from rabic_scenarios.catalog import scenario_for
+
+    scenario = scenario_for(cfg.model, None)
+    restart_s = scenario.duration_s if cfg.model == "wmm" else None
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    keys = RobotKeys.for_robot(cfg.model)
+    tally, peaks, sampler = HealthTally(), EstimatePeaks(), ProcessSampler()
+    children = loop_children(LoopBenchConfig(model=cfg.model, rt=cfg.rt), hub, None, workdir)
+    tail = RecordingTail(cfg.record) if cfg.record is not None else None
+    rows: list[dict[str, Any]] = []
+    n_rows = math.ceil(cfg.minutes * 60.0 / cfg.row_s - 1e-9)
+    error = ""
+    restarts_sent = 0
+    recoveries_at_start = 0
+    stopped_by: int | None = None
+    with _Stop() as stop, open_session(ZenohOptions(hub_endpoint=hub)) as session:
+        subs = [
+            session.declare_subscriber(keys.health, lambda s: tally.on_payload(s.payload.to_bytes())),
+            session.declare_subscriber(keys.telemetry, lambda s: peaks.on_payload(s.payload.to_bytes())),
+        ]
+        recovery = _Recovery(session, cfg.model)
+        try:
+            for c in children:
+                c.start()
+            _wait_driven(tally, children, recovery, START_TIMEOUT_S)
+            if cfg.record is not None:
+                cfg.record.parent.mkdir(parents=True, exist_ok=True)
+                rec = Child(
+                    "recorder",
+                    rabic_argv("record", "--robot", cfg.model, "--out", str(cfg.record), "--hub", hub),
+                    workdir / "recorder.log",
+                )
+                children.append(rec.start())
+                rec.wait_for(RECORDING_LOG, START_TIMEOUT_S)
+            if cfg.dashboard:
+                children += _start_dashboard(cfg.model, hub, workdir)
+            _wait_driven(tally, children, recovery, START_TIMEOUT_S)  # after the page's load
+            recoveries_at_start = recovery.sent
+            for c in children:
+                sampler.watch(c.name, c.pid)
+            sampler.watch("bench", os.getpid(), tree=False)
+            print(
+                f"soak: {cfg.model} scenario {scenario.name}, {cfg.minutes:g} min, rows of {cfg.row_s:g} s, "
+                f"{', '.join(c.name for c in children)}; logs in {workdir}",
+                flush=True,
+            )
+            t0 = time.monotonic_ns()
+            end_ns = t0 + int(cfg.minutes * 60e9)
+            row_start = t0
+            tally.take_row()  # rows count from t0
+            peaks.take_row()
+            sampler.start(t0)
+            next_row = t0 + int(cfg.row_s * 1e9)
+            next_tail = t0 + int(TAIL_PERIOD_S * 1e9)
+            next_restart = None if restart_s is None else t0 + int(restart_s * 1e9)
+            while not stop.event.is_set():
+                now = time.monotonic_ns()
+                if next_restart is not None and now >= next_restart:
+                    control_request(session, cfg.model, "soak", VERB_RESTART_SCENARIO, timeout_s=1.0)
+                    restarts_sent += 1
+                    next_restart += int(restart_s * 1e9) if restart_s else 0
+                recovery(tally.last)
+                if tail is not None and now >= next_tail:
+                    tail.poll()
+                    next_tail = now + int(TAIL_PERIOD_S * 1e9)
+                if now >= min(next_row, end_ns):
+                    rows.append(_row(len(rows), t0, now, row_start, tally, peaks, sampler, tail))
+                    print(row_line(rows[-1], n_rows), flush=True)
+                    row_start, next_row = now, next_row + int(cfg.row_s * 1e9)
+                    if now >= end_ns:
+                        break
+                _check_alive(children)
+                wake = min(next_row, end_ns, next_tail if tail else end_ns, next_restart or end_ns)
+                stop.event.wait(max(0.0, min(0.5, (wake - time.monotonic_ns()) * 1e-9)))
+            stopped_by = stop.signal
+            if stopped_by is not None:
+                now = time.monotonic_ns()
+                if now - row_start > 1e9:  # the part-row up to Ctrl-C
+                    rows.append(_row(len(rows), t0, now, row_start, tally, peaks, sampler, tail))
+                    print(row_line(rows[-1], n_rows), flush=True)
+        except ChildError as exc:
+            error = str(exc)
+            print(f"soak: stopped: {exc}", file=sys.stderr, flush=True)
+        finally:
+            stop_all(children, timeout_s=15)
+            for sub in subs:
+                sub.undeclare()
+    recording = None
+    if cfg.record is not None and cfg.record.exists():
+        print(f"soak: reading {cfg.record} back ...", flush=True)
+        recording = check_recording(cfg.record)
+    summary = summarize(rows, cfg.warmup_s)
+    summary["scenario_restarts"] = {"sent": restarts_sent, "seen_in_health": tally.restarts}
+    summary["recovers_sent"] = {
+        "before_rows": recoveries_at_start,
+        "during_rows": recovery.sent - recoveries_at_start,
+    }
+    checks = goals(summary, recording, None)
+    print("\n".join(["", *summary_lines(summary, recording, checks)]), flush=True)
+    completed = not error and stopped_by is None and bool(rows)
+    if rows:
+        write_figure(rows, cfg.figure_path, f"rabic bench soak: {cfg.model} scenario {scenario.name}")
+        print(f"figure: {cfg.figure_path}")
+    result = {
+        "model": cfg.model,
+        "scenario": scenario.name,
+        "minutes": cfg.minutes,
+        "row_seconds": cfg.row_s,
+        "rt": cfg.rt,
+        "dashboard": cfg.dashboard,
+        "completed": completed,
+        "stopped_by_signal": stopped_by,
+        "error": error,
+        "cpus": os.cpu_count(),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+        "figure": str(cfg.figure_path) if rows else None,
+        "summary": summary,
+        "goals": checks,
+        "recording": recording,
+        "rows": rows,
+    }
+    write_json(result, cfg.json_path, echo=False)
+    return result

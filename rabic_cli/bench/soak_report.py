@@ -1,0 +1,217 @@
+"""What `rabic bench soak` prints and writes: one line per row, the summary of the rows
+(with the issue's goals checked), and a PNG of every series over time."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+SHORT = {"emulator": "emu", "controller": "ctl", "recorder": "rec", "dashboard": "dash", "browser": "brw"}
+
+RSS_GOAL_MB = 5.0
+"""Goal: resident memory growth of each process over a soak [MB]."""
+SUCCESS_RATE_GOAL = 0.95
+MISS_RATE_GOAL = 0.001
+DRIFT_GOAL = 1.1
+"""Goal: max of φ̂ and ψ̂ over the last third ≤ this × the max over the middle third (the
+issue's "last 10 minutes vs minutes 10-20" of a 30-minute soak)."""
+
+
+def _fmt(x: float | None, spec: str = ".0f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def _peak(values: list[float] | None) -> float | None:
+    return None if not values else max(values)
+
+
+def row_line(row: dict[str, Any], n_rows: int | None) -> str:
+    """The one line printed per row."""
+    total = f"/{n_rows}" if n_rows else ""
+    rtt = row["rtt_us"]
+    cpu = " ".join(f"{SHORT.get(k, k)} {_fmt(v)}" for k, v in row["cpu_percent"].items())
+    rss = " ".join(f"{SHORT.get(k, k)} {_fmt(v)}" for k, v in row["rss_MB"].items())
+    parts = [
+        f"[{row['index'] + 1}{total} {row['t_end_s'] / 60:5.1f} min]",
+        f"cycles {row['cycles']} misses {row['misses']} run-max {row['consecutive_misses_max']}"
+        f" sr-min {row['success_rate_min']:.2f} reflex {row['reflex_trips']}",
+        f"rtt µs p50 {_fmt(rtt['p50'])} p99 {_fmt(rtt['p99'])} max {_fmt(rtt['max'])}",
+        f"cpu % {cpu}",
+        f"rss MB {rss}",
+        f"|φ̂| {_fmt(_peak(row['phi_abs_max']), '.3f')} ψ̂ {_fmt(_peak(row['psi_max']), '.3f')}",
+    ]
+    rec = row.get("recording")
+    if rec is not None:
+        st = rec["state"]
+        parts.append(f"rec state {st['recorded']}/{st['published']} lost {st['lost']}")
+    return " | ".join(parts)
+
+
+def _max_over(rows: list[dict[str, Any]], key: str) -> list[float] | None:
+    vals = [r[key] for r in rows if r[key] is not None]
+    if not vals:
+        return None
+    return [max(v[j] for v in vals) for j in range(len(vals[0]))]
+
+
+def drift(rows: list[dict[str, Any]], key: str) -> dict[str, Any] | None:
+    """Per joint: the max of ``key`` over the middle and the last third of the rows and
+    their ratio (None with fewer than 3 rows or no values)."""
+    n = len(rows) // 3
+    if n == 0:
+        return None
+    mid, last = _max_over(rows[n : 2 * n], key), _max_over(rows[len(rows) - n :], key)
+    if mid is None or last is None:
+        return None
+    ratio = [round(b / a, 3) if a > 0 else None for a, b in zip(mid, last, strict=True)]
+    worst = max((r for r in ratio if r is not None), default=None)
+    return {"middle_third_max": mid, "last_third_max": last, "ratio": ratio, "worst_ratio": worst}
+
+
+def rss_growth(rows: list[dict[str, Any]], warmup_s: float) -> dict[str, float | None]:
+    """Per process: RSS at the last row minus RSS at the first row that ends after
+    ``warmup_s`` [MB] (None: fewer than two rows after the warm-up)."""
+    after = [r for r in rows if r["t_end_s"] >= warmup_s - 1e-6]
+    if len(after) < 2:
+        return dict.fromkeys(rows[-1]["rss_MB"] if rows else {}, None)
+    base, end = after[0]["rss_MB"], after[-1]["rss_MB"]
+    return {k: None if base.get(k) is None or end.get(k) is None else round(end[k] - base[k], 1) for k in end}
+
+
+def summarize(rows: list[dict[str, Any]], warmup_s: float) -> dict[str, Any]:
+    """The whole soak from its rows."""
+    cycles = sum(r["cycles"] for r in rows)
+    misses = sum(r["misses"] for r in rows)
+    p50s = sorted(r["rtt_us"]["p50"] for r in rows if r["rtt_us"]["p50"] is not None)
+    growth = rss_growth(rows, warmup_s)
+    return {
+        "rows": len(rows),
+        "seconds": round(rows[-1]["t_end_s"], 1) if rows else 0.0,
+        "cycles": cycles,
+        "misses": misses,
+        "miss_rate": round(misses / cycles, 6) if cycles else None,
+        "consecutive_misses_max": max((r["consecutive_misses_max"] for r in rows), default=0),
+        "success_rate_min": min((r["success_rate_min"] for r in rows), default=1.0),
+        "reflex_trips": sum(r["reflex_trips"] for r in rows),
+        "rtt_us": {
+            "p50_median_of_rows": p50s[len(p50s) // 2] if p50s else None,
+            "p99_max_of_rows": max((r["rtt_us"]["p99"] for r in rows), default=None),
+            "max": max((r["rtt_us"]["max"] for r in rows), default=None),
+        },
+        "cpu_percent_mean": {
+            k: round(sum(r["cpu_percent"][k] or 0.0 for r in rows) / len(rows), 1)
+            for k in (rows[0]["cpu_percent"] if rows else {})
+        },
+        "rss_MB_end": rows[-1]["rss_MB"] if rows else {},
+        "rss_growth_MB": growth,
+        "rss_growth_after_s": warmup_s,
+        "phi_abs_max": _max_over(rows, "phi_abs_max"),
+        "psi_max": _max_over(rows, "psi_max"),
+        "phi_drift": drift(rows, "phi_abs_max"),
+        "psi_drift": drift(rows, "psi_max"),
+    }
+
+
+def goals(
+    summary: dict[str, Any], recording: dict[str, Any] | None, page_live: bool | None
+) -> dict[str, Any]:
+    """The issue's goals for a soak, each True/False (None: not measured in this run)."""
+    growth = [g for g in summary["rss_growth_MB"].values() if g is not None]
+    drifts = [summary[k]["worst_ratio"] for k in ("phi_drift", "psi_drift") if summary[k] is not None]
+    drifts = [d for d in drifts if d is not None]
+    rate = summary["miss_rate"]
+    return {
+        "no_reflex": summary["reflex_trips"] == 0,
+        f"success_rate_min>={SUCCESS_RATE_GOAL}": summary["success_rate_min"] >= SUCCESS_RATE_GOAL,
+        f"miss_rate<={MISS_RATE_GOAL}": None if rate is None else rate <= MISS_RATE_GOAL,
+        f"rss_growth<={RSS_GOAL_MB}MB": (max(growth) <= RSS_GOAL_MB) if growth else None,
+        "recording_nothing_lost": None
+        if recording is None
+        else bool(recording["complete"] and all(v["lost"] == 0 for v in recording["kinds"].values())),
+        f"estimates_drift<={DRIFT_GOAL}": (max(drifts) <= DRIFT_GOAL) if drifts else None,
+        "dashboard_live_at_end": page_live,
+    }
+
+
+def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: dict[str, Any]) -> list[str]:
+    """The summary, printed at the end."""
+    rtt = s["rtt_us"]
+    rate = "-" if s["miss_rate"] is None else f"{100 * s['miss_rate']:.4f} %"
+    lines = [
+        f"soak: {s['seconds'] / 60:.1f} min in {s['rows']} rows, {s['cycles']} cycles",
+        f"misses {s['misses']} ({rate}), longest run {s['consecutive_misses_max']}, "
+        f"success rate min {s['success_rate_min']:.2f}, reflex trips {s['reflex_trips']}",
+        f"round trip µs: p50 {_fmt(rtt['p50_median_of_rows'])}, p99 ≤ {_fmt(rtt['p99_max_of_rows'])}, "
+        f"max {_fmt(rtt['max'])}",
+        "cpu % (mean): " + ", ".join(f"{k} {v}" for k, v in s["cpu_percent_mean"].items()),
+        "rss MB at end: " + ", ".join(f"{k} {_fmt(v)}" for k, v in s["rss_MB_end"].items()),
+        f"rss growth MB after {s['rss_growth_after_s']:.0f} s: "
+        + ", ".join(f"{k} {_fmt(v, '+.1f')}" for k, v in s["rss_growth_MB"].items()),
+    ]
+    for key, name in (("phi_abs_max", "max |φ̂|"), ("psi_max", "max ψ̂")):
+        if s[key] is not None:
+            d = s[key.split("_")[0] + "_drift"]
+            ratio = "" if d is None else f" (last third / middle third: worst {d['worst_ratio']})"
+            lines.append(f"{name} per joint: " + " ".join(f"{v:.3f}" for v in s[key]) + ratio)
+    if recording is not None:
+        kinds = ", ".join(f"{k} {v['recorded']}/{v['published']}" for k, v in recording["kinds"].items())
+        lines.append(
+            f"recording {recording['path']}: {'complete' if recording['complete'] else 'INCOMPLETE'}, "
+            f"{recording['MB']:.0f} MB, recorded/published: {kinds}"
+        )
+    lines.append(
+        "goals: "
+        + ", ".join(f"{k} {'-' if v is None else 'ok' if v else 'FAILED'}" for k, v in checks.items())
+    )
+    return lines
+
+
+def write_figure(rows: list[dict[str, Any]], path: Path, title: str) -> None:
+    """Every series of the rows over time, one panel each, to a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = [r["t_end_s"] / 60.0 for r in rows]
+    fig, axes = plt.subplots(4, 2, figsize=(12, 11), sharex=True)
+    ax = axes[0][0]
+    ax.plot(t, [r["misses"] for r in rows], marker=".", label="misses")
+    ax.plot(t, [r["consecutive_misses_max"] for r in rows], marker=".", label="longest miss run")
+    ax.plot(t, [r["reflex_trips"] for r in rows], marker="x", label="reflex trips")
+    ax.set(ylabel="per row", title="deadline misses")
+    ax = axes[0][1]
+    ax.plot(t, [r["success_rate_min"] for r in rows], marker=".", color="tab:green")
+    ax.set(ylabel="success rate min", title="control_command_success_rate (min per row)")
+    ax = axes[1][0]
+    for key in ("p50", "p99", "max"):
+        ax.plot(t, [r["rtt_us"][key] for r in rows], marker=".", label=key)
+    ax.set(ylabel="µs", yscale="log", title="round trip state → command")
+    ax = axes[1][1]
+    rec = [r.get("recording") for r in rows]
+    if any(x is not None for x in rec):
+        for kind in ("state", "command", "telemetry", "health"):
+            ax.plot(t, [None if x is None else x[kind]["lost"] for x in rec], marker=".", label=kind)
+    ax.set(ylabel="messages (cumulative)", title="lost in the recording")
+    for ax, key, ylabel in ((axes[2][0], "cpu_percent", "% of one core"), (axes[2][1], "rss_MB", "MB")):
+        for name in rows[0][key] if rows else {}:
+            ax.plot(t, [r[key][name] for r in rows], marker=".", label=name)
+        ax.set(ylabel=ylabel, title="CPU" if key == "cpu_percent" else "resident memory (RSS)")
+    for ax, key, name in ((axes[3][0], "phi_abs_max", "max |φ̂|"), (axes[3][1], "psi_max", "max ψ̂")):
+        vals = [r[key] for r in rows]
+        if any(v is not None for v in vals):
+            n = len(next(v for v in vals if v is not None))
+            for j in range(n):
+                ax.plot(
+                    t, [None if v is None else v[j] for v in vals], marker=".", lw=0.9, label=f"joint {j + 1}"
+                )
+        ax.set(ylabel=name, xlabel="t [min]", title=f"{name} per joint (max per row)")
+    for row_axes in axes:
+        for a in row_axes:
+            a.grid(alpha=0.3)
+            if a.get_legend_handles_labels()[0]:
+                a.legend(fontsize=7, ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
