@@ -33,6 +33,9 @@ CHROMIUM_ARGS = (
     "--disable-sync",
 )
 READY_LINE = "browser page live"
+END_LIVE_LINE = "browser page still live at the end"
+END_DEAD_LINE = "browser page not live at the end"
+"""What ``--check-at-end`` prints when the page is closed (SIGTERM or ``--seconds``)."""
 LIVE_JS = (
     "() => { const el = document.querySelector('.rabic-status');"
     " return el !== null && el.dataset.robot === 'live' && el.dataset.controller === 'live'; }"
@@ -57,10 +60,12 @@ def require_chromium() -> str:
     return CHROMIUM
 
 
-def browse(url: str, seconds: float | None) -> int:
+def browse(url: str, seconds: float | None, screenshot: str | None = None) -> int:
     """Open ``url`` in headless chromium and keep it open (until SIGTERM or ``seconds``).
 
-    Prints :data:`READY_LINE` once the page shows the robot and the controller live.
+    Prints :data:`READY_LINE` once the page shows the robot and the controller live; with
+    ``screenshot``, at the end whether it still does (:data:`END_LIVE_LINE` or
+    :data:`END_DEAD_LINE`) and a PNG of the page to that file.
     """
     from playwright.sync_api import sync_playwright
 
@@ -76,6 +81,10 @@ def browse(url: str, seconds: float | None) -> int:
             page.wait_for_function(LIVE_JS, timeout=120_000, polling=250)
             print(READY_LINE, flush=True)
             stop.wait(seconds)
+            if screenshot:
+                live = bool(page.evaluate(LIVE_JS))
+                print(END_LIVE_LINE if live else END_DEAD_LINE, flush=True)
+                page.screenshot(path=screenshot)
         finally:
             browser.close()
     return 0
@@ -86,8 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m dashboard.headless", description=__doc__.split("\n\n")[0])
     p.add_argument("url")
     p.add_argument("--seconds", type=float, help="close after this long (default: until SIGTERM)")
+    p.add_argument("--screenshot", help="at the end: say whether the page is still live, save it here")
     ns = p.parse_args(argv)
-    return browse(ns.url, ns.seconds)
+    return browse(ns.url, ns.seconds, ns.screenshot)
 
 
 if __name__ == "__main__":

@@ -38,6 +38,7 @@ from typing import Any
 
 import zenoh
 
+from dashboard.headless import END_DEAD_LINE, END_LIVE_LINE
 from rabic_cli.bench.results import LoopBenchConfig, loop_children, write_json
 from rabic_cli.bench.soak_report import goals, row_line, summarize, summary_lines, write_figure
 from rabic_cli.bench.soak_watch import EstimatePeaks, HealthTally, ProcessSampler, RecordingTail, SeqCount
@@ -54,6 +55,8 @@ START_TIMEOUT_S = 60.0
 """Wait this long for the loop to be driven, the recorder and the dashboard to be ready."""
 PAGE_TIMEOUT_S = 120.0
 """And for the browser's page to show the robot and the controller live."""
+RECORDER_STOP_TIMEOUT_S = 120.0
+"""The recorder's SIGTERM → SIGKILL grace: a killed recorder leaves a file without summary."""
 RECORDING_LOG = "recording robot"
 """What `rabic record` logs once it is subscribed."""
 
@@ -93,6 +96,12 @@ class SoakConfig:
             raise ParameterError("model", f"is {self.model!r}", "fr3 or wmm")
         if not 1.0 <= self.row_s <= 3600.0:
             raise ParameterError("row-seconds", f"is {self.row_s}", "1 to 3600 [s]")
+
+    @property
+    def screenshot_path(self) -> Path:
+        """Where the page's screenshot at the end goes (with ``--dashboard``)."""
+        f = self.figure_path
+        return f.with_name(f.stem + "-page.png")
 
     @property
     def figure_path(self) -> Path:
@@ -184,9 +193,21 @@ def _wait_driven(tally: HealthTally, children: list[Child], recovery: _Recovery,
         time.sleep(0.1)
 
 
-def _start_dashboard(model: str, hub: str, workdir: Path) -> list[Child]:
+def _stop_children(children: list[Child]) -> None:
+    """The page and the dashboard first, then the recorder while the loop still runs (its
+    file ends with the loop live; it may take a while to write what it has queued and the
+    summary on a loaded machine), then the loop."""
+    ui = [c for c in children if c.name in ("dashboard", "browser")]
+    recorder = [c for c in children if c.name == "recorder"]
+    stop_all(ui, timeout_s=15)
+    stop_all(recorder, timeout_s=RECORDER_STOP_TIMEOUT_S)
+    stop_all([c for c in children if c not in ui and c not in recorder], timeout_s=15)
+
+
+def _start_dashboard(model: str, hub: str, workdir: Path, screenshot: Path) -> list[Child]:
     """`rabic dashboard` and a headless chromium on its page, pinned and niced; returns
-    both once the page shows the robot and the controller live."""
+    both once the page shows the robot and the controller live. When stopped, the browser
+    says whether the page still is and saves it to ``screenshot``."""
     from dashboard.headless import READY_LINE, require_chromium
     from rabic_cli.bench.dashboard import LISTENING, pinned, ui_cpus
 
@@ -200,7 +221,9 @@ def _start_dashboard(model: str, hub: str, workdir: Path) -> list[Child]:
     m = dash.wait_for(LISTENING, START_TIMEOUT_S)
     url = f"http://{m.group(1)}:{m.group(2)}/"
     browser = Child(
-        "browser", pinned(ui, [sys.executable, "-m", "dashboard.headless", url]), workdir / "browser.log"
+        "browser",
+        pinned(ui, [sys.executable, "-m", "dashboard.headless", url, "--screenshot", str(screenshot)]),
+        workdir / "browser.log",
     )
     browser.start()
     try:
@@ -327,7 +350,7 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
                 children.append(rec.start())
                 rec.wait_for(RECORDING_LOG, START_TIMEOUT_S)
             if cfg.dashboard:
-                children += _start_dashboard(cfg.model, hub, workdir)
+                children += _start_dashboard(cfg.model, hub, workdir, cfg.screenshot_path)
             _wait_driven(tally, children, recovery, START_TIMEOUT_S)  # after the page's load
             recoveries_at_start = recovery.sent
             for c in children:
@@ -376,7 +399,7 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
             error = str(exc)
             print(f"soak: stopped: {exc}", file=sys.stderr, flush=True)
         finally:
-            stop_all(children, timeout_s=15)
+            _stop_children(children)
             for sub in subs:
                 sub.undeclare()
     recording = None
@@ -389,7 +412,13 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
         "before_rows": recoveries_at_start,
         "during_rows": recovery.sent - recoveries_at_start,
     }
-    checks = goals(summary, recording, None)
+    page_live = None
+    browser = next((c for c in children if c.name == "browser"), None)
+    if browser is not None:
+        out = browser.output()
+        page_live = True if END_LIVE_LINE in out else False if END_DEAD_LINE in out else None
+        summary["page_screenshot"] = str(cfg.screenshot_path) if cfg.screenshot_path.exists() else None
+    checks = goals(summary, recording, page_live)
     print("\n".join(["", *summary_lines(summary, recording, checks)]), flush=True)
     completed = not error and stopped_by is None and bool(rows)
     if rows:

@@ -31,8 +31,8 @@ def row_line(row: dict[str, Any], n_rows: int | None) -> str:
     rtt = row["rtt_us"]
     cpu = " ".join(f"{SHORT.get(k, k)} {_fmt(v)}" for k, v in row["cpu_percent"].items())
     rss = " ".join(f"{SHORT.get(k, k)} {_fmt(v)}" for k, v in row["rss_MB"].items())
+    head = f"[{row['index'] + 1}{total} {row['t_end_s'] / 60:5.1f} min]"
     parts = [
-        f"[{row['index'] + 1}{total} {row['t_end_s'] / 60:5.1f} min]",
         f"cycles {row['cycles']} misses {row['misses']} run-max {row['consecutive_misses_max']}"
         f" sr-min {row['success_rate_min']:.2f} reflex {row['reflex_trips']}",
         f"rtt µs p50 {_fmt(rtt['p50'])} p99 {_fmt(rtt['p99'])} max {_fmt(rtt['max'])}",
@@ -44,7 +44,7 @@ def row_line(row: dict[str, Any], n_rows: int | None) -> str:
     if rec is not None:
         st = rec["state"]
         parts.append(f"rec state {st['recorded']}/{st['published']} lost {st['lost']}")
-    return " | ".join(parts)
+    return head + " " + " | ".join(parts)
 
 
 def _max_over(rows: list[dict[str, Any]], key: str) -> list[float] | None:

@@ -1,0 +1,102 @@
+# mypy: disallow-untyped-calls=False
+"""`rabic bench soak` for 2 minutes with a recording: the long-run benchmark's plumbing and
+generous bounds that catch breakage (the figures themselves are the benchmark's).
+
+- No communication reflex: 20 missed commands in a row never happened (and the soak
+  never had to send ``recover``).
+- Memory bounded: after a warm-up minute (imports, JIT-free first calls, Zenoh's buffers,
+  the recorder's first chunks), no process grows by more than ``RSS_GROWTH_MB`` in the
+  second minute. A leak of one small object per 1 kHz tick (~100 B) already gives ~6 MB
+  a minute; the issue's goal for the long run is 5 MB over 30 minutes.
+- The recording is complete: the file ends with its summary and footer, reads back with
+  :func:`~rabic_recorder.recorder.read_recording` (what `rabic replay` reads), and holds at
+  least 99.9 % of the states the robot numbered over the recorded span (its ``seq`` goes
+  up by one per state), every one also on the JSON channel.
+- Rows: one per minute, each with the robot driven nearly all of it, and the controller's
+  estimates present and finite.
+
+The dashboard is left out: a headless chromium rendering WebGL in software wants ~1.5
+cores of this 2-core budget, and the browser suite already covers the page.
+The loop runs with ``--rt`` for the reason given in ``test_recording.py`` (on a loaded
+machine a sender's transmit thread can otherwise wait long enough for Zenoh to drop
+samples at the sender, for every subscriber).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from rabic_recorder.recorder import ReadResult, read_recording
+from tests.integration.conftest import Proc
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+MINUTES = 2
+RSS_GROWTH_MB = 30.0
+RECORDED_MIN_FRACTION = 0.999
+DRIVEN_MIN_FRACTION = 0.9
+"""Cycles counted in a row ≥ this × its 1 kHz ticks (start-up is before the first row)."""
+
+
+def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Path) -> None:
+    out, mcap, png = tmp_path / "soak.json", tmp_path / "soak.mcap", tmp_path / "soak.png"
+    soak = spawn(
+        "soak",
+        "bench",
+        "soak",
+        "--minutes",
+        str(MINUTES),
+        "--rt",
+        "--record",
+        str(mcap),
+        "--json",
+        str(out),
+        "--png",
+        str(png),
+        "--logs",
+        str(tmp_path / "logs"),
+    )
+    code = soak.wait(MINUTES * 60 + 300)
+    assert code == 0, soak.output()[-4000:]
+    result = json.loads(out.read_text())
+    assert result["completed"], result["error"]
+    rows, summary = result["rows"], result["summary"]
+
+    assert len(rows) == MINUTES, [r["t_end_s"] for r in rows]
+    for r in rows:
+        assert r["cycles"] >= DRIVEN_MIN_FRACTION * 1000 * r["seconds"], r
+        assert r["telemetry_messages"] > 0 and r["phi_abs_max"] is not None, r
+        assert all(math.isfinite(x) for x in r["phi_abs_max"] + r["psi_max"]), r
+        assert set(r["rss_MB"]) == {"emulator", "controller", "recorder", "bench"}, r["rss_MB"]
+
+    assert summary["reflex_trips"] == 0, soak.output()[-4000:]
+    assert summary["recovers_sent"]["during_rows"] == 0, summary["recovers_sent"]
+
+    growth = summary["rss_growth_MB"]
+    assert set(growth) == {"emulator", "controller", "recorder", "bench"}, growth
+    assert all(g is not None and g < RSS_GROWTH_MB for g in growth.values()), growth
+
+    # the recording, read here directly rather than through the soak's own check
+    res = ReadResult()
+    seqs: list[int] = []
+    json_states = 0
+    for msg in read_recording(mcap, res):
+        if msg.kind == "state":
+            if msg.raw:
+                seqs.append(msg.sequence)
+            else:
+                json_states += 1
+    assert res.complete, res.error
+    assert seqs == sorted(seqs), "states out of order in the file"
+    published = seqs[-1] - seqs[0] + 1
+    assert published > 0.9 * MINUTES * 60_000, published  # it recorded the whole run
+    assert len(seqs) >= RECORDED_MIN_FRACTION * published, (len(seqs), published)
+    assert json_states == len(seqs)
+    assert result["recording"]["kinds"]["state"]["recorded"] == len(seqs)
+
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
