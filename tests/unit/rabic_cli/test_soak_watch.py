@@ -1,0 +1,154 @@
+"""`rabic bench soak`'s bookkeeping without processes: the health counters carried across
+scenario restarts, the per-row peaks of the estimates, the recording followed while it is
+written, and the summary's RSS growth and drift."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rabic_cli.bench.soak_report import drift, rss_growth
+from rabic_cli.bench.soak_watch import EstimatePeaks, HealthTally, RecordingTail, SeqCount
+from rabic_contract.clock import LatencySummary
+from rabic_contract.codec import encode_health, encode_state, encode_telemetry
+from rabic_contract.messages import HealthMsg, StateMsg, TelemetryMsg
+from rabic_contract.robot import RobotState
+from rabic_recorder.recorder import RecordingWriter, _Decoded
+
+BASE = HealthMsg(
+    robot_id="wmm",
+    seq=0,
+    t_send_ns=0,
+    tick=0,
+    cycles=0,
+    misses=0,
+    stale=0,
+    rejected={},
+    consecutive_misses=0,
+    consecutive_misses_max=0,
+    success_rate=1.0,
+    success_rate_min=1.0,
+    rtt_us=LatencySummary(count=10, p50_us=300.0, p90_us=400.0, p99_us=500.0, p999_us=600.0, max_us=700.0),
+    jitter_us=LatencySummary(),
+    reflex=False,
+    reflex_reason="",
+    mode="move",
+    lease_holder="rabic@wmm",
+)
+
+
+def _health(**kw: object) -> bytes:
+    return encode_health(dataclasses.replace(BASE, **kw))  # type: ignore[arg-type]
+
+
+def test_counters_carry_over_a_restart_and_rows_difference_them() -> None:
+    t = HealthTally()
+    t.on_payload(_health(seq=1, cycles=1000, misses=2))
+    assert t.take_row()["cycles"] == 1000
+    t.on_payload(_health(seq=2, cycles=6400, misses=5, consecutive_misses_max=3, success_rate_min=0.97))
+    t.on_payload(_health(seq=3, cycles=50, misses=1))  # restart_scenario zeroed the counters
+    t.on_payload(_health(seq=4, cycles=150, misses=1, reflex=True, reflex_reason="x"))
+    row = t.take_row()
+    assert (row["cycles"], row["misses"]) == (6400 - 1000 + 150, 5 - 2 + 1)
+    assert row["consecutive_misses_max"] == 3 and row["success_rate_min"] == 0.97
+    assert row["reflex_trips"] == 1 and row["reflex_now"] is True
+    assert t.restarts == 1 and t.totals() == (6550, 6)
+
+
+def test_a_row_shows_only_new_extremes_of_the_robots_running_figures() -> None:
+    t = HealthTally()
+    t.on_payload(_health(seq=1, cycles=100, consecutive_misses_max=7, success_rate_min=0.9))
+    t.take_row()
+    t.on_payload(
+        _health(seq=2, cycles=200, consecutive_misses_max=7, success_rate_min=0.9, rtt_us=BASE.rtt_us)
+    )
+    row = t.take_row()
+    assert row["consecutive_misses_max"] == 0 and row["success_rate_min"] == 1.0  # earlier row's
+    assert row["rtt_us"] == {"p50": 300.0, "p99": 500.0, "max": 700.0}
+
+
+def test_estimate_peaks_per_joint_over_a_row() -> None:
+    p = EstimatePeaks()
+    for sign, scale in ((1.0, 1.0), (-1.0, 3.0)):
+        phi = sign * scale * np.array([[0.1, -0.2], [0.05, 0.0]])
+        zero = np.zeros(2)
+        msg = TelemetryMsg(
+            controller_id="c",
+            seq=1,
+            t_send_ns=1,
+            controller="rabic",
+            params_name="D",
+            tick=1,
+            time_s=0.0,
+            theta_d_rad=zero,
+            e_rad=zero,
+            tau_Nm=zero,
+            theta_r_rad=zero,
+            xi1=zero,
+            xi2=zero,
+            z=zero,
+            phi_hat=phi,
+            psi_hat=scale * np.array([0.1, 0.2]),
+        )
+        p.on_payload(encode_telemetry(msg))
+    row = p.take_row()
+    assert row["phi_abs_max"] == [0.6, 0.15] and row["psi_max"] == [0.3, 0.6]
+    assert row["telemetry_messages"] == 2
+    assert p.take_row()["phi_abs_max"] is None
+
+
+def test_seq_count_published_over_the_recorded_span() -> None:
+    c = SeqCount()
+    for s in (10, 11, 13, 14):
+        c.add(s)
+    assert c.as_dict() == {"recorded": 4, "published": 5, "lost": 1}
+    c.add(0)  # the sender restarted
+    c.add(1)
+    assert c.published == 5 + 2 and c.restarts == 1
+
+
+def test_the_tail_counts_what_is_flushed_and_nothing_twice(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    buf = io.BytesIO()  # copied to disk at chosen moments, as the recorder's file grows
+    w = RecordingWriter(buf, "fr3", chunk_s=1.0, chunk_size=1 << 20)
+    state = RobotState(7)
+    tail = RecordingTail(path)
+
+    def write_states(seqs: range) -> None:
+        for seq in seqs:
+            payload = encode_state(StateMsg("fr3", seq, seq, state))
+            w.write("state", payload, seq, _Decoded(seq, seq, "fr3"))
+
+    write_states(range(0, 50))
+    path.write_bytes(buf.getvalue())  # nothing flushed yet: header and metadata only
+    tail.poll()
+    assert tail.kinds["state"].count == 0
+    w.maybe_flush(time.monotonic_ns() + 2_000_000_000)  # a chunk_s later: closes the chunk
+    write_states(range(50, 60))
+    path.write_bytes(buf.getvalue()[:-3])  # and a partial record at the end
+    tail.poll()
+    assert tail.kinds["state"].as_dict() == {"recorded": 50, "published": 50, "lost": 0}
+    write_states(range(61, 70))  # seq 60 was never sent
+    w.finish({})
+    path.write_bytes(buf.getvalue())
+    tail.poll()
+    tail.poll()
+    assert tail.counts()["state"] == {"recorded": 69, "published": 70, "lost": 1}
+
+
+def test_rss_growth_from_the_first_row_after_the_warm_up() -> None:
+    rows = [{"t_end_s": 30.0 * (i + 1), "rss_MB": {"a": 100.0 + i, "b": None}} for i in range(4)]
+    assert rss_growth(rows, 60.0) == {"a": 2.0, "b": None}
+    assert rss_growth(rows[:2], 60.0) == {"a": None, "b": None}
+
+
+def test_drift_compares_the_last_third_with_the_middle_third() -> None:
+    rows = [{"k": [float(v), 1.0]} for v in (9, 1, 2, 2, 3, 2)]
+    d = drift(rows, "k")
+    assert d is not None
+    assert d["middle_third_max"] == [2.0, 1.0] and d["last_third_max"] == [3.0, 1.0]
+    assert d["ratio"] == [1.5, 1.0] and d["worst_ratio"] == 1.5
