@@ -10,10 +10,9 @@ from typing import Any
 import numpy as np
 
 from rabic_cli.bench.results import save_stats
-from rabic_cli.rt_args import add_rt_arguments, rt_from_args
 from rabic_contract.messages import CONSECUTIVE_MISS_LIMIT
 from rabic_contract.proc import run_until_signal
-from rabic_contract.rt import RealtimeConfig
+from rabic_contract.rt import RealtimeConfig, add_rt_arguments, rt_from_args
 from rabic_contract.zenoh_config import ZenohOptions, add_zenoh_arguments, open_session, options_from_args
 
 log = logging.getLogger("rabic.emulator")
@@ -89,7 +88,9 @@ def run(ns: argparse.Namespace) -> int:
             stats_file=ns.stats,
             arm_gravity_compensation=not ns.no_arm_gravity_compensation,
             miss_limit=ns.miss_limit,
-            rt=rt_from_args(ns),
+            # lock-step has no deadline and runs as fast as it can: at SCHED_FIFO it would
+            # take the CPUs from everything else on the machine, so it runs at normal priority
+            rt=rt_from_args(ns) if not ns.lockstep else RealtimeConfig(enabled=False),
         )
     )
 

@@ -74,7 +74,8 @@ class SoakConfig:
         png_path: the figure (default: next to ``json_path``, else ``soak-{model}.png``).
         row_s: seconds per row [s].
         warmup_s: RSS growth is measured from the first row ending after this [s].
-        rt: ``--rt`` for the emulator and the controller (as `rabic bench loop --rt`).
+        rt: real-time scheduling for the emulator and the controller, each on its own CPU
+            (as `rabic up`, the default; False: ``--no-rt`` for both).
         logs: keep the processes' logs in this directory (default: a temporary one).
     """
 
@@ -86,7 +87,7 @@ class SoakConfig:
     png_path: Path | None = None
     row_s: float = 60.0
     warmup_s: float = 60.0
-    rt: bool = False
+    rt: bool = True
     logs: Path | None = None
 
     def __post_init__(self) -> None:
@@ -123,7 +124,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--png", help="the figure (default: next to --json, else soak-MODEL.png)")
     parser.add_argument("--row-seconds", type=float, default=60.0, help="seconds per row (default: 60)")
     parser.add_argument("--warmup-seconds", type=float, default=60.0, help="RSS growth counts after this")
-    parser.add_argument("--rt", action="store_true", help="real-time scheduling for emulator and controller")
+    parser.add_argument(
+        "--no-rt",
+        dest="rt",
+        action="store_false",
+        help="emulator and controller without real-time scheduling (default: as `rabic up`)",
+    )
+    parser.add_argument("--rt", dest="rt", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--logs", help="keep the processes' logs in this directory")
     parser.add_argument("--verbose", action="store_true")
 

@@ -17,9 +17,9 @@ generous bounds that catch breakage (the figures themselves are the benchmark's)
 
 The dashboard is left out: a headless chromium rendering WebGL in software wants ~1.5
 cores of this 2-core budget, and the browser suite already covers the page.
-The loop runs with ``--rt`` for the reason given in ``test_recording.py`` (on a loaded
-machine a sender's transmit thread can otherwise wait long enough for Zenoh to drop
-samples at the sender, for every subscriber).
+The loop runs in real time (the default; ``test_recording.py`` says why a recording needs
+it on a loaded machine: without it a sender's transmit thread can wait long enough for
+Zenoh to drop samples at the sender, for every subscriber).
 """
 
 from __future__ import annotations
@@ -51,7 +51,6 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
         "soak",
         "--minutes",
         str(MINUTES),
-        "--rt",
         "--record",
         str(mcap),
         "--json",
