@@ -187,8 +187,8 @@ class _Recovery:
 
 
 def _wait_driven(tally: HealthTally, children: list[Child], recovery: _Recovery, timeout_s: float) -> None:
-    """Until the controller drives the robot, out of any reflex (the start-up, a burst of
-    imports and JIT-free first calls, can trip one on a loaded machine)."""
+    """Until the controller drives the robot, out of any reflex (the start-up, imports and
+    first calls, or the page's shader compilation, can trip one on a loaded machine)."""
     deadline = time.monotonic() + timeout_s
     while True:
         h = tally.last
@@ -206,7 +206,7 @@ def _stop_children(children: list[Child]) -> None:
     summary on a loaded machine), then the loop."""
     ui = [c for c in children if c.name in ("dashboard", "browser")]
     recorder = [c for c in children if c.name == "recorder"]
-    stop_all(ui, timeout_s=15)
+    stop_all(ui, timeout_s=60)  # the browser takes the page's screenshot first
     stop_all(recorder, timeout_s=RECORDER_STOP_TIMEOUT_S)
     stop_all([c for c in children if c not in ui and c not in recorder], timeout_s=15)
 

@@ -4,8 +4,8 @@ generous bounds that catch breakage (the figures themselves are the benchmark's)
 
 - No communication reflex: 20 missed commands in a row never happened (and the soak
   never had to send ``recover``).
-- Memory bounded: after a warm-up minute (imports, JIT-free first calls, Zenoh's buffers,
-  the recorder's first chunks), no process grows by more than ``RSS_GROWTH_MB`` in the
+- Memory bounded: after a warm-up minute (imports, first calls, Zenoh's buffers, the
+  recorder's first chunks), no process grows by more than ``RSS_GROWTH_MB`` in the
   second minute. A leak of one small object per 1 kHz tick (~100 B) already gives ~6 MB
   a minute; the issue's goal for the long run is 5 MB over 30 minutes.
 - The recording is complete: the file ends with its summary and footer, reads back with
