@@ -178,8 +178,10 @@ def write_figure(rows: list[dict[str, Any]], path: Path, title: str) -> None:
     ax = axes[0][0]
     ax.plot(t, [r["misses"] for r in rows], marker=".", label="misses")
     ax.plot(t, [r["consecutive_misses_max"] for r in rows], marker=".", label="longest miss run")
-    ax.plot(t, [r["reflex_trips"] for r in rows], marker="x", label="reflex trips")
-    ax.set(ylabel="per row", title="deadline misses")
+    ax.set(ylabel="per row", title="deadline misses (x: reflex trips, right axis)")
+    trips = ax.twinx()
+    trips.plot(t, [r["reflex_trips"] for r in rows], "x", color="tab:red")
+    trips.set_ylabel("reflex trips", color="tab:red")
     ax = axes[0][1]
     ax.plot(t, [r["success_rate_min"] for r in rows], marker=".", color="tab:green")
     ax.set(ylabel="success rate min", title="control_command_success_rate (min per row)")
@@ -205,7 +207,7 @@ def write_figure(rows: list[dict[str, Any]], path: Path, title: str) -> None:
                 ax.plot(
                     t, [None if v is None else v[j] for v in vals], marker=".", lw=0.9, label=f"joint {j + 1}"
                 )
-        ax.set(ylabel=name, xlabel="t [min]", title=f"{name} per joint (max per row)")
+        ax.set(ylabel=name, xlabel="t [min]", yscale="log", title=f"{name} per joint (max per row)")
     for row_axes in axes:
         for a in row_axes:
             a.grid(alpha=0.3)
