@@ -20,6 +20,7 @@ Handler = Callable[[argparse.Namespace], int]
 
 COMMANDS = (
     ("scenario", "rabic_cli.scenario_cmd", "the paper's scenarios A-D"),
+    ("sweep", "rabic_cli.sweep_cmd", "the paper's claims over a grid of scenes and gains (local or Ray)"),
     ("emulator", "rabic_cli.emulator_cmd", "a MuJoCo FR3 / WMM behind the robot's Zenoh interface"),
     ("controller", "rabic_cli.controller_cmd", "the controller process (RABIC or PD)"),
     ("up", "rabic_cli.up_cmd", "emulator + controller (+ dashboard) as separate processes"),

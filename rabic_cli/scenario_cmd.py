@@ -22,6 +22,7 @@ class ScenarioRunConfig:
     transport: str = "inprocess"
     write_outputs: bool = True
     zenoh_argv: tuple[str, ...] = ()
+    sets: tuple[str, ...] = ()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,6 +37,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run_p.add_argument("--duration", type=float, help="run length [s] instead of the scenario's")
     run_p.add_argument("--transport", choices=("inprocess", "zenoh"), default="inprocess")
     run_p.add_argument("--metrics-only", action="store_true", help="skip plots and the MCAP log")
+    run_p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=JSON",
+        help="override scene.<field>, params.<field> (params.<field>*=FACTOR scales) or duration, "
+        "as in `rabic sweep` but one value: scene.red_box_mass_kg=5",
+    )
     run_p.add_argument("--verbose", action="store_true")
     add_zenoh_arguments(run_p)
     run_p.set_defaults(scenario_run=run_scenarios)
@@ -66,6 +76,7 @@ def run_scenarios(ns: argparse.Namespace) -> int:
             transport=ns.transport,
             write_outputs=not ns.metrics_only,
             zenoh_argv=tuple(zenoh_argv(ns, shared_only=True)),
+            sets=tuple(ns.sets),
         )
     )
 
@@ -73,13 +84,19 @@ def run_scenarios(ns: argparse.Namespace) -> int:
 def _run_one(name: str, cfg: ScenarioRunConfig, out: Path) -> dict[str, Any]:
     from rabic_scenarios.catalog import get_scenario
     from rabic_scenarios.runner import RunOptions, run_inprocess
+    from rabic_scenarios.sweep.grid import Point, check_axes, make_axis, overrides_for, parse_assignment
 
     scenario = get_scenario(name)
+    values = dict(parse_assignment(s) for s in cfg.sets)
+    check_axes([name], [make_axis(k, [v]) for k, v in values.items()])
+    scene, params, duration = overrides_for(Point(0, values), name)
     opts = RunOptions(
         no_obstacle=cfg.no_obstacle,
         params_file=cfg.params_file,
-        duration_s=cfg.duration_s,
+        duration_s=duration if duration is not None else cfg.duration_s,
         write_outputs=cfg.write_outputs,
+        scene=scene,
+        params=params,
     )
     if cfg.transport == "zenoh":
         from rabic_scenarios.lockstep import run_over_zenoh

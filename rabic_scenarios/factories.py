@@ -17,6 +17,23 @@ from robot_emulator.scenes import FR3SceneParams, WMMSceneParams
 MODELS = ("fr3", "wmm")
 
 
+def default_scene(
+    model: str, box_mass_kg: float | None = None, no_obstacle: bool = False
+) -> FR3SceneParams | WMMSceneParams:
+    """The scene parameters of ``model`` with the scenario's box mass (None: the default)."""
+    if model == "fr3":
+        fr3_scene = FR3SceneParams(no_obstacle=no_obstacle)
+        if box_mass_kg is not None:
+            fr3_scene = dataclasses.replace(fr3_scene, box_mass_kg=box_mass_kg)
+        return fr3_scene
+    if model == "wmm":
+        wmm_scene = WMMSceneParams(no_obstacle=no_obstacle)
+        if box_mass_kg is not None:
+            wmm_scene = dataclasses.replace(wmm_scene, red_box_mass_kg=box_mass_kg)
+        return wmm_scene
+    raise ParameterError("model", f"{model!r} is unknown", ", ".join(MODELS))
+
+
 def make_backend(
     model: str,
     scene: str = "",
@@ -25,20 +42,24 @@ def make_backend(
     *,
     robot_id: str | None = None,
     arm_gravity_compensation: bool = True,
+    scene_params: FR3SceneParams | WMMSceneParams | None = None,
 ) -> MujocoRobot:
-    """An emulator for ``model`` (``"fr3"`` or ``"wmm"``) with the scene of a scenario."""
+    """An emulator for ``model`` (``"fr3"`` or ``"wmm"``) with the scene of a scenario.
+
+    ``scene_params`` (of that model) replaces the scene built from ``box_mass_kg`` and
+    ``no_obstacle``; ``scene`` is only the scene's label."""
     from robot_emulator.wmm import WMMEmulator
 
     label = "free" if no_obstacle else (scene or None)
+    params = scene_params if scene_params is not None else default_scene(model, box_mass_kg, no_obstacle)
     if model == "fr3":
-        fr3_scene = FR3SceneParams(no_obstacle=no_obstacle)
-        if box_mass_kg is not None:
-            fr3_scene = dataclasses.replace(fr3_scene, box_mass_kg=box_mass_kg)
-        return FR3Emulator(fr3_scene, robot_id=robot_id or "fr3", scene_name=label)
+        if not isinstance(params, FR3SceneParams):
+            raise ParameterError("scene_params", f"is a {type(params).__name__}", "FR3SceneParams")
+        return FR3Emulator(params, robot_id=robot_id or "fr3", scene_name=label)
     if model == "wmm":
-        wmm_scene = WMMSceneParams(no_obstacle=no_obstacle)
-        if box_mass_kg is not None:
-            wmm_scene = dataclasses.replace(wmm_scene, red_box_mass_kg=box_mass_kg)
+        if not isinstance(params, WMMSceneParams):
+            raise ParameterError("scene_params", f"is a {type(params).__name__}", "WMMSceneParams")
+        wmm_scene = params
         return WMMEmulator(
             wmm_scene,
             robot_id=robot_id or "wmm",

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from controller_service.params import RabicParams
+from rabic_contract.errors import ParameterError
 from rabic_contract.messages import StateMsg
 from rabic_contract.proc import Child, free_port, rabic_argv, stop_all
 from rabic_contract.robot import RobotState
@@ -201,6 +202,10 @@ def run_over_zenoh(
     """
     from rabic_scenarios.factories import make_backend
 
+    if opts.scene or opts.params:
+        # the emulator and controller processes take their scene and gains from their own
+        # command lines, which carry no overrides
+        raise ParameterError("--set", "is given with --transport zenoh", "--transport inprocess")
     params = scenario_params(scenario, opts)
     probe = make_backend(scenario.model, scenario.name, scenario.box_mass_kg, opts.no_obstacle)
     meta = probe.meta
