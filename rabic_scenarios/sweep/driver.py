@@ -111,9 +111,9 @@ def run_sweep(cfg: SweepConfig) -> int:
 
     plan = build_plan(cfg)
     if cfg.engine == "ray":
-        from rabic_scenarios.sweep.ray_engine import _import_ray
+        from rabic_scenarios.sweep.ray_engine import import_ray
 
-        _import_ray()  # a missing extra is an error before anything is written
+        import_ray(local=not cfg.address)  # a missing extra is an error before anything is written
     out = Path(cfg.out_dir)
     runs_dir = out / "runs"
     outcomes: dict[str, Outcome] = {}

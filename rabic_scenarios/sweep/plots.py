@@ -41,8 +41,10 @@ def write_sweep_plots(
     evaluations: Sequence[Mapping[str, Evaluation | None]],
     out_dir: Path,
 ) -> list[str]:
-    """PNGs ``sweep_<metric>.png`` in ``out_dir`` for 1- and 2-axis grids; their file names."""
-    if len(plan.axes) not in (1, 2):
+    """PNGs ``sweep_<metric>.png`` in ``out_dir`` for grids of 1 or 2 axes with more than one
+    value (single-valued axes, e.g. a fixed ``duration``, do not count); their file names."""
+    varying = [a for a in plan.axes if len(a.values) > 1]
+    if len(varying) not in (1, 2):
         return []
     import matplotlib
 
@@ -51,15 +53,16 @@ def write_sweep_plots(
     import numpy as np
 
     failing = {i for i, ev in enumerate(evaluations) if any(e is not None and not e[0] for e in ev.values())}
-    shape = tuple(len(a.values) for a in plan.axes)
-    labels = [[json.dumps(v) for v in a.values] for a in plan.axes]
+    full_shape = tuple(len(a.values) for a in plan.axes)
+    shape = tuple(len(a.values) for a in varying)  # the product's order, singleton axes dropped
+    labels = [[json.dumps(v) for v in a.values] for a in varying]
     written: list[str] = []
     for metric in PLOTTED:
         grids = {}
         for name in plan.scenarios:
             vals = np.array(
                 [_value(point_metrics(plan, outcomes, p.index).get(name), metric) for p in plan.points]
-            ).reshape(shape)
+            ).reshape(full_shape).reshape(shape)
             if np.isfinite(vals).any():
                 grids[name] = vals
         if not grids:
@@ -72,7 +75,7 @@ def write_sweep_plots(
                 ax.plot(x, vals, marker="o", label=name)
                 ax.plot(x[fail_mask], vals[fail_mask], "x", color="red", markersize=12, mew=2)
             ax.set_xticks(x, labels[0], rotation=30)
-            ax.set_xlabel(plan.axes[0].key)
+            ax.set_xlabel(varying[0].key)
             ax.set_ylabel(metric)
             ax.legend(title="× a claim fails", fontsize=8)
             ax.grid(alpha=0.3)
@@ -85,8 +88,8 @@ def write_sweep_plots(
                 ax.plot(ii, jj, "x", color="red", markersize=12, mew=2)
                 ax.set_xticks(range(shape[0]), labels[0], rotation=30, fontsize=7)
                 ax.set_yticks(range(shape[1]), labels[1], fontsize=7)
-                ax.set_xlabel(plan.axes[0].key, fontsize=8)
-                ax.set_ylabel(plan.axes[1].key, fontsize=8)
+                ax.set_xlabel(varying[0].key, fontsize=8)
+                ax.set_ylabel(varying[1].key, fontsize=8)
                 ax.set_title(name, fontsize=9)
         fig.suptitle(f"{metric} (red ×: a claim fails)", fontsize=10)
         fig.tight_layout()

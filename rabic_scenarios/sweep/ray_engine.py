@@ -12,7 +12,6 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 from rabic_contract.errors import RabicError
@@ -27,7 +26,19 @@ class EngineUnavailable(RabicError, RuntimeError):
     """The engine's package is not installed."""
 
 
-def _import_ray() -> Any:
+LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+"""Set to 0, Ray's address detection gives loopback (as on a laptop) instead of this machine's
+LAN address: a local instance then advertises and connects on 127.0.0.1 only."""
+
+
+def import_ray(local: bool) -> Any:
+    """Ray, imported (``local``: for an instance on this machine, on loopback).
+
+    Raises:
+        EngineUnavailable: it is not installed.
+    """
+    if local:
+        os.environ.setdefault(LOOPBACK_ENV, "0")  # read once, when Ray is imported
     try:
         import ray
     except ImportError:
@@ -35,14 +46,6 @@ def _import_ray() -> Any:
             "the ray engine needs Ray: pip install 'rabic-hil[cluster]' (or use --engine local)"
         ) from None
     return ray
-
-
-def _code_path() -> str:
-    """PYTHONPATH for the workers: where this rabic-hil is, so a checkout that is not
-    installed runs too (on a cluster every node installs rabic-hil, and this is harmless)."""
-    root = str(Path(__file__).resolve().parents[2])
-    extra = os.environ.get("PYTHONPATH", "")
-    return os.pathsep.join(p for p in (root, extra) if p)
 
 
 def run_ray(
@@ -65,9 +68,10 @@ def run_ray(
         EngineUnavailable: Ray is not installed.
         KeyboardInterrupt: after cancelling the runs left (Ctrl-C).
     """
-    ray = _import_ray()
-    runtime_env = {"env_vars": {"PYTHONPATH": _code_path()}}
-    common: dict[str, Any] = {"runtime_env": runtime_env, "log_to_driver": False}
+    ray = import_ray(local=not address)
+    # every node runs the rabic-hil installed there (docs/sweeps.md); a local instance's
+    # workers inherit this process's environment (PYTHONPATH of a checkout included)
+    common: dict[str, Any] = {"log_to_driver": False}
     if address:
         ray.init(address=address, **common)
     else:
