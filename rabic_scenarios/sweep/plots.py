@@ -53,7 +53,6 @@ def write_sweep_plots(
     import numpy as np
 
     failing = {i for i, ev in enumerate(evaluations) if any(e is not None and not e[0] for e in ev.values())}
-    full_shape = tuple(len(a.values) for a in plan.axes)
     shape = tuple(len(a.values) for a in varying)  # the product's order, singleton axes dropped
     labels = [[json.dumps(v) for v in a.values] for a in varying]
     written: list[str] = []
@@ -62,7 +61,7 @@ def write_sweep_plots(
         for name in plan.scenarios:
             vals = np.array(
                 [_value(point_metrics(plan, outcomes, p.index).get(name), metric) for p in plan.points]
-            ).reshape(full_shape).reshape(shape)
+            ).reshape(shape)
             if np.isfinite(vals).any():
                 grids[name] = vals
         if not grids:

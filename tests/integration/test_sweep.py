@@ -136,7 +136,7 @@ def ray_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     argv = [
         ray_cli, "start", "--head", "--block", "--node-ip-address", "127.0.0.1",
         "--port", str(gcs_port), "--num-cpus", "2", "--include-dashboard=false",
-        "--dashboard-port", str(free_port()), "--ray-client-server-port", str(free_port()),
+        "--dashboard-port", str(free_port()),
         "--node-manager-port", str(free_port()), "--object-manager-port", str(free_port()),
         "--dashboard-agent-listen-port", str(free_port()), "--dashboard-agent-grpc-port", str(free_port()),
         "--runtime-env-agent-port", str(free_port()), "--metrics-export-port", str(free_port()),
