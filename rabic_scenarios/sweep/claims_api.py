@@ -121,59 +121,62 @@ BUILTIN_CLAIMS: tuple[Claim, ...] = (
 
 @dataclass(frozen=True, slots=True)
 class _Adapted:
-    """A claim of :mod:`rabic_scenarios.claims`, seen as a :class:`ClaimSpec`."""
+    """A claim of :mod:`rabic_scenarios.claims`, seen as a :class:`ClaimSpec`: its predicate
+    takes the metrics of its scenarios positionally, in the order of its roles."""
 
     name: str
     scenarios: tuple[str, ...]
     description: str
-    call: Callable[[Mapping[str, Metrics]], Any]
+    predicate: Callable[..., Any]
 
     def evaluate(self, metrics_by_scenario: Mapping[str, Metrics]) -> Evaluation:
-        return normalise(self.call(metrics_by_scenario))
+        return normalise(self.predicate(*(metrics_by_scenario[s] for s in self.scenarios)))
+
+
+def _figure_items(figures: Any) -> dict[str, float]:
+    if isinstance(figures, Mapping):
+        return {str(k): _num(v) for k, v in figures.items()}
+    out: dict[str, float] = {}
+    for f in figures:  # Figure(name, value, op, bound, holds)
+        label = f"{f.name} {getattr(f, 'op', '')} {getattr(f, 'bound', '')}".strip()
+        value = f.value
+        out[label] = float(value) if isinstance(value, bool) else _num(value)
+    return out
 
 
 def normalise(result: Any) -> Evaluation:
-    """A claim module's result as ``(holds, figures)``: a ``(bool, dict)`` pair, a bool, or
-    an object with ``holds``/``ok``/``passed`` and ``figures``/``compared``/``values``."""
+    """A claim's result as ``(holds, figures)``: a ``(bool, dict)`` pair, a bool, or an object
+    with ``holds`` and ``figures`` (a dict, or comparisons with ``name``, ``value``, ``op``,
+    ``bound``: :class:`rabic_scenarios.claims.ClaimResult`)."""
     if isinstance(result, bool):
         return result, {}
     if isinstance(result, tuple) and len(result) == 2 and isinstance(result[0], bool):
-        return result[0], {str(k): _num(v) for k, v in dict(result[1]).items()}
-    for flag in ("holds", "ok", "passed"):
-        if hasattr(result, flag):
-            figures: Any = {}
-            for attr in ("figures", "compared", "values"):
-                if hasattr(result, attr):
-                    figures = getattr(result, attr)
-                    break
-            return bool(getattr(result, flag)), {str(k): _num(v) for k, v in dict(figures).items()}
-    raise TypeError(
-        f"a claim returned {type(result).__name__}: expected (bool, dict), bool or a result object"
-    )
-
-
-def _adapt(obj: Any, key: str | None) -> _Adapted:
-    name = getattr(obj, "name", None) or key or getattr(obj, "__name__", "claim")
-    scenarios = getattr(obj, "scenarios", None) or getattr(obj, "needs", None) or ()
-    description = getattr(obj, "description", None) or getattr(obj, "paper", None) or (obj.__doc__ or "")
-    for attr in ("evaluate", "check", "predicate"):
-        fn = getattr(obj, attr, None)
-        if callable(fn):
-            break
-    else:
-        if not callable(obj):
-            raise TypeError(f"claim {name!r} has no evaluate/check/predicate and is not callable")
-        fn = obj
-    return _Adapted(str(name), tuple(scenarios), " ".join(str(description).split()), fn)
+        return result[0], _figure_items(result[1])
+    if hasattr(result, "holds"):
+        return bool(result.holds), _figure_items(getattr(result, "figures", {}))
+    raise TypeError(f"a claim returned {type(result).__name__}: expected (bool, dict), bool or a ClaimResult")
 
 
 def adapt_module(module: Any) -> list[ClaimSpec]:
-    """The claims of a module with ``CLAIMS`` (a sequence of claims, or ``{name: claim}``)."""
-    claims = module.CLAIMS
-    items: Iterable[tuple[str | None, Any]] = (
-        claims.items() if isinstance(claims, Mapping) else ((None, c) for c in claims)
-    )
-    return [_adapt(obj, key) for key, obj in items]
+    """The claims of a module whose ``CLAIMS`` lists specs with ``predicate`` and ``roles``
+    (the scenarios it reads, in argument order; :mod:`rabic_scenarios.claims`).
+
+    A predicate used for several roles (``pd_knocks_light_box_over`` on A.1 and on A.2) gets
+    the roles in its name; claims on free-space runs (``B.1-free``) are left out: a sweep
+    runs the scenarios with their obstacle.
+    """
+    specs = [s for s in module.CLAIMS if not any(r.endswith("-free") for r in s.roles)]
+    counts: dict[str, int] = {}
+    for s in specs:
+        counts[s.predicate.__name__] = counts.get(s.predicate.__name__, 0) + 1
+    out: list[ClaimSpec] = []
+    for s in specs:
+        name = s.predicate.__name__
+        if counts[name] > 1:
+            name = f"{name}[{','.join(s.roles)}]"
+        doc = " ".join((s.predicate.__doc__ or "").split("\n\n")[0].split())
+        out.append(_Adapted(name, tuple(s.roles), doc, s.predicate))
+    return out
 
 
 def load_claims() -> list[ClaimSpec]:

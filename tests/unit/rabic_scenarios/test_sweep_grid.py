@@ -134,17 +134,41 @@ def test_builtin_claims_and_adapter() -> None:
     assert ev["pd_keeps_pressing_heavy_box"] == (True, {"A.3 final F [N]": 200.0, "A.3 peak F [N]": 250.0})
     assert ev["rabic_presses_less_than_pd"] is not None and ev["rabic_presses_less_than_pd"][0] is True
     assert ev["fr3_rabic_torque_relaxes"] is None  # C and D did not run
-    result = types.SimpleNamespace(holds=False, figures={"x": 1})
-    assert normalise(result) == (False, {"x": 1.0})
+    assert normalise(types.SimpleNamespace(holds=False, figures={"x": 1})) == (False, {"x": 1.0})
     assert normalise(True) == (True, {})
 
-    class Pred:
-        name = "p"
-        scenarios = ("B.3",)
-        description = "b"
 
-        def check(self, m: object) -> tuple[bool, dict[str, float]]:
-            return True, {"n": 1.0}
+def test_adapter_of_the_claims_module() -> None:
+    """The shape of :mod:`rabic_scenarios.claims`: specs with a predicate and its roles, the
+    predicate taking the runs' metrics positionally and returning a result with figures."""
+    fig = types.SimpleNamespace
 
-    adapted = adapt_module(types.SimpleNamespace(CLAIMS=[Pred()]))
-    assert adapted[0].name == "p" and adapted[0].evaluate({"B.3": {}}) == (True, {"n": 1.0})
+    def toppled(a: dict[str, object]) -> object:
+        """The light box falls.
+
+        More text."""
+        return fig(
+            holds=a["box_toppled"] is True,
+            figures=(fig(name="box_toppled", value=a["box_toppled"], op="==", bound=True),),
+        )
+
+    def less(a: dict[str, float], b: dict[str, float]) -> object:
+        return fig(
+            holds=b["f"] < a["f"], figures=(fig(name="ratio", value=b["f"] / a["f"], op="<=", bound=0.25),)
+        )
+
+    module = types.SimpleNamespace(
+        CLAIMS=(
+            fig(predicate=toppled, roles=("A.1",)),
+            fig(predicate=toppled, roles=("A.2",)),
+            fig(predicate=less, roles=("A.3", "B.3")),
+            fig(predicate=toppled, roles=("B.1-free",)),
+        )
+    )
+    claims = adapt_module(module)
+    assert [c.name for c in claims] == ["toppled[A.1]", "toppled[A.2]", "less"]
+    assert claims[0].description == "The light box falls."
+    ev = evaluate_point(claims, {"A.1": {"box_toppled": True}, "A.3": {"f": 100.0}, "B.3": {"f": 10.0}})
+    assert ev["toppled[A.1]"] == (True, {"box_toppled == True": 1.0})
+    assert ev["toppled[A.2]"] is None
+    assert ev["less"] == (True, {"ratio <= 0.25": 0.1})
