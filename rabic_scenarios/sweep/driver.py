@@ -151,7 +151,9 @@ def run_sweep(cfg: SweepConfig) -> int:
 
     interrupted = False
     try:
-        if local:
+        if not tasks:
+            pass  # everything was done before (--resume): no pool, no cluster
+        elif local:
             from rabic_scenarios.sweep.local_engine import run_local
 
             run_local(tasks, workers, on_result)

@@ -23,7 +23,7 @@ the runs are deterministic, it would raise again)."""
 
 
 class EngineUnavailable(RabicError, RuntimeError):
-    """The engine's package is not installed."""
+    """The engine's package is not installed, or its cluster cannot be reached."""
 
 
 LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
@@ -73,7 +73,10 @@ def run_ray(
     # workers inherit this process's environment (PYTHONPATH of a checkout included)
     common: dict[str, Any] = {"log_to_driver": False}
     if address:
-        ray.init(address=address, **common)
+        try:
+            ray.init(address=address, **common)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise EngineUnavailable(f"no Ray cluster at {address!r}: {exc}") from None
     else:
         ray.init(
             num_cpus=max(1, workers),
