@@ -79,8 +79,12 @@ def write_sweep_plots(
             ax.legend(title="× a claim fails", fontsize=8)
             ax.grid(alpha=0.3)
         else:
-            fig, axes = plt.subplots(1, len(grids), figsize=(4.2 * len(grids), 3.8), squeeze=False)
-            for ax, (name, vals) in zip(axes[0], grids.items(), strict=True):
+            ncols = min(4, len(grids))
+            nrows = -(-len(grids) // ncols)
+            fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.8 * nrows), squeeze=False)
+            for ax in axes.flat[len(grids) :]:
+                ax.set_visible(False)
+            for ax, (name, vals) in zip(axes.flat, grids.items(), strict=False):
                 im = ax.imshow(vals.T, origin="lower", aspect="auto", cmap="viridis")
                 fig.colorbar(im, ax=ax, shrink=0.85)
                 ii, jj = np.nonzero(fail_mask)
