@@ -21,6 +21,7 @@ import hashlib
 import json
 import math
 from collections.abc import Mapping
+from importlib.metadata import version
 from typing import Any
 
 from controller_service.params import ControllerParams
@@ -185,7 +186,8 @@ CONFIG_VERSION = 1
 def config_hash(
     scenario: str, scene: SceneParams, params: ControllerParams, duration_s: float, no_obstacle: bool
 ) -> str:
-    """SHA-256 (hex, 16 digits) of a run's full configuration: what ``--resume`` compares."""
+    """SHA-256 (hex, 16 digits) of a run's full configuration (scene, controller parameters,
+    duration, the MuJoCo and numpy versions): what ``--resume`` compares."""
     doc = {
         "version": CONFIG_VERSION,
         "scenario": scenario,
@@ -193,6 +195,8 @@ def config_hash(
         "params": _jsonable(params),
         "duration_s": float(duration_s),
         "no_obstacle": bool(no_obstacle),
+        # metrics are deterministic for one MuJoCo and numpy build: another build reruns
+        "versions": {name: version(name) for name in ("mujoco", "numpy")},
     }
     text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
