@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rabic_contract.zenoh_config import add_zenoh_arguments, zenoh_argv
+
+log = logging.getLogger("rabic.scenario")
 
 
 @dataclass(frozen=True)
@@ -21,6 +25,7 @@ class ScenarioRunConfig:
     duration_s: float | None = None
     transport: str = "inprocess"
     write_outputs: bool = True
+    foxglove: bool = True
     zenoh_argv: tuple[str, ...] = ()
     sets: tuple[str, ...] = ()
 
@@ -45,6 +50,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="KEY=JSON",
         help="override scene.<field>, params.<field> (params.<field>*=FACTOR scales) or duration, "
         "as in `rabic sweep` but one value: scene.red_box_mass_kg=5",
+    )
+    run_p.add_argument(
+        "--no-foxglove",
+        action="store_true",
+        help="leave the Foxglove channels (3D transforms, typed streams) out of log.mcap",
     )
     run_p.add_argument("--verbose", action="store_true")
     add_zenoh_arguments(run_p)
@@ -75,10 +85,23 @@ def run_scenarios(ns: argparse.Namespace) -> int:
             duration_s=ns.duration,
             transport=ns.transport,
             write_outputs=not ns.metrics_only,
+            foxglove=not ns.no_foxglove,
             zenoh_argv=tuple(zenoh_argv(ns, shared_only=True)),
             sets=tuple(ns.sets),
         )
     )
+
+
+def _mcap_extra(cfg: ScenarioRunConfig) -> tuple[Any, ...]:
+    """The Foxglove channels of log.mcap, when asked for and foxglove-sdk is installed."""
+    if not (cfg.foxglove and cfg.write_outputs):
+        return ()
+    if importlib.util.find_spec("foxglove") is None:
+        log.info("foxglove-sdk is not installed: log.mcap without the Foxglove channels")
+        return ()
+    from rabic_foxglove.recording import write_run_channels
+
+    return (write_run_channels,)
 
 
 def _run_one(name: str, cfg: ScenarioRunConfig, out: Path) -> dict[str, Any]:
@@ -97,6 +120,7 @@ def _run_one(name: str, cfg: ScenarioRunConfig, out: Path) -> dict[str, Any]:
         write_outputs=cfg.write_outputs,
         scene=scene,
         params=params,
+        mcap_extra=_mcap_extra(cfg),
     )
     if cfg.transport == "zenoh":
         from rabic_scenarios.lockstep import run_over_zenoh

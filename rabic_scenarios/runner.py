@@ -14,7 +14,7 @@ from controller_service.params import ControllerParams, RabicParams, load_params
 from rabic_contract.robot import RobotBackend, RobotMeta
 from rabic_scenarios.catalog import Scenario, initial_state
 from rabic_scenarios.factories import default_scene, make_backend
-from rabic_scenarios.mcap_log import write_run_mcap
+from rabic_scenarios.mcap_log import RunChannels, write_run_mcap
 from rabic_scenarios.metrics import compute_metrics
 from rabic_scenarios.overrides import SceneParams, apply_params, apply_scene, config_hash
 from rabic_scenarios.plots import write_plots
@@ -35,6 +35,7 @@ class RunOptions:
             (:func:`~rabic_scenarios.overrides.apply_scene`), applied after the scenario's box mass.
         params: controller-parameter overrides, nested keys dotted (``impedance.Br``)
             (:func:`~rabic_scenarios.overrides.apply_params`).
+        mcap_extra: extra channels of the MCAP log (the Foxglove ones, from the CLI).
     """
 
     no_obstacle: bool = False
@@ -43,6 +44,7 @@ class RunOptions:
     write_outputs: bool = True
     scene: dict[str, Any] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
+    mcap_extra: tuple[RunChannels, ...] = ()
 
 
 def scenario_params(scenario: Scenario, opts: RunOptions) -> ControllerParams:
@@ -204,7 +206,9 @@ def finish_run(run: FinishedRun, out_dir: Path | None, *, run_dir: Path | None =
         run_dir.mkdir(parents=True, exist_ok=True)
         if opts.write_outputs:
             write_plots(log, list(meta.joint_names), run.title, run_dir)
-            metrics["mcap_messages"] = write_run_mcap(log, run_dir / "log.mcap")
+            metrics["mcap_messages"] = write_run_mcap(
+                log, run_dir / "log.mcap", meta, scenario.controller, opts.mcap_extra
+            )
         # written last and renamed into place: a metrics.json is always a finished run's
         tmp = run_dir / "metrics.json.tmp"
         tmp.write_text(json.dumps(metrics, indent=2) + "\n")
