@@ -27,6 +27,7 @@ class ScenarioRunConfig:
     write_outputs: bool = True
     foxglove: bool = True
     zenoh_argv: tuple[str, ...] = ()
+    sets: tuple[str, ...] = ()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,6 +42,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run_p.add_argument("--duration", type=float, help="run length [s] instead of the scenario's")
     run_p.add_argument("--transport", choices=("inprocess", "zenoh"), default="inprocess")
     run_p.add_argument("--metrics-only", action="store_true", help="skip plots and the MCAP log")
+    run_p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=JSON",
+        help="override scene.<field>, params.<field> (params.<field>*=FACTOR scales) or duration, "
+        "as in `rabic sweep` but one value: scene.red_box_mass_kg=5",
+    )
     run_p.add_argument(
         "--no-foxglove",
         action="store_true",
@@ -77,6 +87,7 @@ def run_scenarios(ns: argparse.Namespace) -> int:
             write_outputs=not ns.metrics_only,
             foxglove=not ns.no_foxglove,
             zenoh_argv=tuple(zenoh_argv(ns, shared_only=True)),
+            sets=tuple(ns.sets),
         )
     )
 
@@ -96,13 +107,19 @@ def _mcap_extra(cfg: ScenarioRunConfig) -> tuple[Any, ...]:
 def _run_one(name: str, cfg: ScenarioRunConfig, out: Path) -> dict[str, Any]:
     from rabic_scenarios.catalog import get_scenario
     from rabic_scenarios.runner import RunOptions, run_inprocess
+    from rabic_scenarios.sweep.grid import Point, check_axes, make_axis, overrides_for, parse_assignment
 
     scenario = get_scenario(name)
+    values = dict(parse_assignment(s) for s in cfg.sets)
+    check_axes([name], [make_axis(k, [v]) for k, v in values.items()])
+    scene, params, duration = overrides_for(Point(0, values), name)
     opts = RunOptions(
         no_obstacle=cfg.no_obstacle,
         params_file=cfg.params_file,
-        duration_s=cfg.duration_s,
+        duration_s=duration if duration is not None else cfg.duration_s,
         write_outputs=cfg.write_outputs,
+        scene=scene,
+        params=params,
         mcap_extra=_mcap_extra(cfg),
     )
     if cfg.transport == "zenoh":
