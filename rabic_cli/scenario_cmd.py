@@ -129,10 +129,15 @@ def _run_one(name: str, cfg: ScenarioRunConfig, out: Path) -> dict[str, Any]:
     return run_inprocess(scenario, out, opts)
 
 
+def _num(v: Any) -> str:
+    return "    –  " if v is None else f"{v:7.1f}"
+
+
 def _line(m: dict[str, Any]) -> str:
     return (
-        f"{m['scenario']:4s} {m['controller']:5s} peak {m['peak_contact_force_N']:7.1f} N  "
-        f"post {m['post_impact_mean_force_N']:7.1f} N  final {m['final_contact_force_N']:7.1f} N  "
+        f"{m['scenario']:4s} {m['controller']:5s} impact peak {_num(m.get('impact_peak_force_N'))} N  "
+        f"mean [+0.1, +1.1] s {_num(m.get('post_impact_mean_force_N'))} N  "
+        f"last 1 s {_num(m.get('last_1s_mean_force_N'))} N  "
         f"toppled {m['box_toppled']}  wall {m['wall_s']:.2f} s ({m['realtime_factor']}x)"
     )
 
