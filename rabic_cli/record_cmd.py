@@ -32,9 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="close a chunk at least this often: what a SIGKILL can lose (default: 1)",
     )
     parser.add_argument(
-        "--no-foxglove",
+        "--foxglove",
         action="store_true",
-        help="leave the Foxglove channels (3D transforms, typed streams) out of the file",
+        help="also write the Foxglove channels (3D transforms, typed streams); off by default: on a "
+        "loaded 2-core machine they can make the recorder fall behind (the rabic channels never skip)",
     )
     parser.add_argument(
         "--foxglove-every",
@@ -72,6 +73,6 @@ def run(ns: argparse.Namespace) -> int:
             duration_s=ns.duration,
             chunk_s=ns.chunk_seconds,
             zenoh=options_from_args(ns),
-            taps=_taps(not ns.no_foxglove, ns.foxglove_every),
+            taps=_taps(ns.foxglove, ns.foxglove_every),
         )
     )

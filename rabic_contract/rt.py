@@ -233,6 +233,7 @@ class RealtimeScope:
         lower_timer_slack()
         cfg = self.cfg
         if not cfg.enabled:
+            _normal_policy()  # not what a parent at SCHED_FIFO passed on: normal scheduling
             return self
         if cfg.cpus:
             self._old_affinity = os.sched_getaffinity(0)
@@ -308,6 +309,14 @@ class RealtimeScope:
         if self._latency is not None:
             self._latency.close()
             self._latency = None
+
+
+def _normal_policy() -> None:
+    """Every thread of this process at SCHED_OTHER (a child inherits its parent's policy)."""
+    for tid in _thread_ids():
+        with contextlib.suppress(OSError, AttributeError):
+            if os.sched_getscheduler(tid) in (os.SCHED_FIFO, os.SCHED_RR):
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
 
 
 def _thread_ids() -> list[int]:

@@ -333,7 +333,7 @@ def test_rabic_record_writes_the_foxglove_channels_and_replay_still_works(
     spawn, hub, zsession, tmp_path
 ) -> None:
     out = tmp_path / "rec.mcap"
-    rec = spawn("recorder", "record", "--robot", "fr3", "--out", str(out), "--hub", hub)
+    rec = spawn("recorder", "record", "--robot", "fr3", "--out", str(out), "--hub", hub, "--foxglove")
     rec.wait_output("recording robot 'fr3'", 30.0)
     monitor, _sub = _states_by_time(zsession, 7)
     spawn("emulator", "emulator", "--model", "fr3", "--hub", hub, "--miss-limit", "100000")
