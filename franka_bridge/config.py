@@ -104,7 +104,7 @@ class BridgeConfig:
         record_cycles: capacity of the record (cycles).
         health_every: publish health every this many cycles (100 = 10 Hz).
         rt: real time (SCHED_FIFO 80 on every thread, locked memory, 0 µs CPU latency), where
-            permitted; on by default (``--no-rt`` opts out).
+            permitted; ``--rt``.
         rt_cpus: pin the loop thread to these CPUs.
         zenoh: the session options (the bridge is the hub, like the emulator).
     """
@@ -124,7 +124,7 @@ class BridgeConfig:
     record_file: str | None = None
     record_cycles: int = 120_000
     health_every: int = 100
-    rt: bool = True
+    rt: bool = False
     rt_cpus: frozenset[int] = frozenset()
     zenoh: ZenohOptions = field(default_factory=lambda: ZenohOptions(hub=True))
 

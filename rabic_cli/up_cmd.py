@@ -46,7 +46,7 @@ class UpConfig:
     scenario: str | None = None
     controller: str = "rabic"
     dashboard: bool = True
-    rt: bool = True
+    rt: bool = False
     duration_s: float | None = None
     zenoh_argv: list[str] = field(default_factory=list)
     record: str | None = None
@@ -67,10 +67,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-rt",
         dest="rt",
         action="store_false",
-        help="emulator and controller without real-time scheduling (default: SCHED_FIFO, "
-        "locked memory, 0 µs CPU latency, each pinned to its own CPU)",
+        help=argparse.SUPPRESS,
     )
-    parser.add_argument("--rt", dest="rt", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--rt",
+        dest="rt",
+        action="store_true",
+        help="real time for emulator and controller, each on its own CPU",
+    )
+    parser.set_defaults(rt=False)
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--record", help="record every message to this MCAP file")
     parser.add_argument(

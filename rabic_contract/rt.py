@@ -163,10 +163,11 @@ def lower_timer_slack() -> None:
 class RealtimeConfig:
     """The real-time settings of a loop process.
 
-    Real time is the default of every loop process: a loop at normal priority on a small
-    machine misses deadlines as soon as something else wants the CPUs (a browser rendering
-    the dashboard in software took ~1.5 cores and tripped the communication reflex within
-    2 s in the measurements of README's "The HIL runtime"); ``--no-rt`` opts out.
+    ``--rt`` asks for it in every loop process: a loop at normal priority on a small machine
+    misses deadlines as soon as something else wants the CPUs (a browser rendering the
+    dashboard in software took ~1.5 cores and tripped the communication reflex within 2 s in
+    the measurements of README's "The HIL runtime"). It is not yet the default: on by default
+    it made timing-sensitive tests flaky on this 2-core VM and still left a 20-30 ms stall.
 
     Attributes:
         enabled: apply them (SCHED_FIFO on every thread, Zenoh's later ones included,
@@ -175,7 +176,7 @@ class RealtimeConfig:
         priority: SCHED_FIFO priority, 1..99.
     """
 
-    enabled: bool = True
+    enabled: bool = False
     cpus: frozenset[int] = field(default_factory=frozenset)
     priority: int = 50
 
@@ -254,7 +255,7 @@ class RealtimeScope:
             self._log.warning(
                 "%s real time: refused %s; running without them, a loaded machine (e.g. a browser "
                 "on the dashboard) can make it miss deadlines and trip the communication reflex "
-                "(--no-rt silences this)",
+                "(without --rt there is no such warning)",
                 self.role,
                 ", ".join(self.refused),
             )
@@ -327,16 +328,21 @@ def _thread_ids() -> list[int]:
 
 
 def add_rt_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--no-rt`` (real time is the default; ``--rt`` still asks for it) and ``--cpus``."""
+    """``--rt`` (``--no-rt``: the default, normal scheduling) and ``--cpus``."""
     group = parser.add_mutually_exclusive_group()
     group.add_argument(
         "--no-rt",
         dest="rt",
         action="store_false",
-        help="no SCHED_FIFO, locked memory or 0 µs CPU latency request (default: all three, where permitted)",
+        help="normal scheduling (the default)",
     )
-    group.add_argument("--rt", dest="rt", action="store_true", help="real time (the default)")
-    parser.set_defaults(rt=True)
+    group.add_argument(
+        "--rt",
+        dest="rt",
+        action="store_true",
+        help="SCHED_FIFO on every thread, locked memory, 0 µs CPU latency",
+    )
+    parser.set_defaults(rt=False)
     parser.add_argument("--cpus", help="pin the process to these CPUs (e.g. 1 or 0,1)")
 
 

@@ -43,9 +43,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-rt",
         dest="rt",
         action="store_false",
-        help="emulator and controller without real-time scheduling (default: as `rabic up`)",
+        help=argparse.SUPPRESS,
     )
-    parser.add_argument("--rt", dest="rt", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--rt",
+        dest="rt",
+        action="store_true",
+        help="real time for emulator and controller, each on its own CPU",
+    )
+    parser.set_defaults(rt=False)
     parser.add_argument("--dashboard", action="store_true", help="also run with dashboard + browser")
     parser.add_argument(
         "--load", type=int, default=0, help="N busy processes at normal priority during every measurement"

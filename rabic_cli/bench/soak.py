@@ -87,7 +87,7 @@ class SoakConfig:
     png_path: Path | None = None
     row_s: float = 60.0
     warmup_s: float = 60.0
-    rt: bool = True
+    rt: bool = False
     logs: Path | None = None
 
     def __post_init__(self) -> None:
@@ -128,9 +128,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-rt",
         dest="rt",
         action="store_false",
-        help="emulator and controller without real-time scheduling (default: as `rabic up`)",
+        help=argparse.SUPPRESS,
     )
-    parser.add_argument("--rt", dest="rt", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--rt",
+        dest="rt",
+        action="store_true",
+        help="real time for emulator and controller, each on its own CPU",
+    )
+    parser.set_defaults(rt=False)
     parser.add_argument("--logs", help="keep the processes' logs in this directory")
     parser.add_argument("--verbose", action="store_true")
 

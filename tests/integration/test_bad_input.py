@@ -250,6 +250,7 @@ def _lockstep(spawn: Spawn, tmp: Path, tag: str, fuzz: bool) -> tuple[Fuzzer | N
     ctl = spawn(
         f"controller-{tag}",
         *("controller", "--robot", "fr3", "--steps", str(STEPS), "--scenario-start", "--hub", hub),
+        "--no-rt",  # lock-step, as the lock-step runner starts it: no deadline, normal priority
     )
     fuzzer = None
     if fuzz:

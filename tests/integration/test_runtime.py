@@ -205,12 +205,13 @@ def _policies(pid: int) -> dict[int, int]:
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
-def test_loop_processes_are_real_time_by_default_every_thread(spawn, hub, zsession) -> None:
-    """Started with no real-time option, every thread of the emulator and the controller,
-    Zenoh's included and those started after the loop began, runs SCHED_FIFO; `--no-rt`
-    leaves them all at normal priority."""
+def test_real_time_loop_processes_have_every_thread_fifo(spawn, hub, zsession) -> None:
+    """With --rt, every thread of the emulator and the controller, Zenoh's included and those
+    started after the loop began, runs SCHED_FIFO; without it (the default) they all run at
+    normal priority."""
     _states, commands, _health, _subs = _observe(zsession)
-    emu, ctl = _start_pair(spawn, hub, miss_limit=100_000)
+    emu = spawn("emulator", "emulator", "--model", "fr3", "--hub", hub, "--rt")
+    ctl = spawn("controller", "controller", "--robot", "fr3", "--hub", hub, "--rt")
     wait_for(lambda: len(commands.snapshot()) > 500, 30.0, "500 commands")
     for _ in range(3):  # queries make the robot's and the controller's Zenoh runtime do more work
         list(zsession.get(KEYS.meta, timeout=1.0))
@@ -221,6 +222,6 @@ def test_loop_processes_are_real_time_by_default_every_thread(spawn, hub, zsessi
         assert set(pol.values()) == {os.SCHED_FIFO}, (proc.name, pol)
     emu.stop()
     ctl.stop()
-    emu2 = spawn("emulator-nort", "emulator", "--model", "fr3", "--hub", hub, "--no-rt")
+    emu2 = spawn("emulator-nort", "emulator", "--model", "fr3", "--hub", hub)
     emu2.wait_output("emulator fr3", 30.0)
     assert set(_policies(emu2.popen.pid).values()) == {os.SCHED_OTHER}

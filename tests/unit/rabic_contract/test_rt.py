@@ -21,7 +21,7 @@ logging.basicConfig(level=logging.INFO, stream=sys.stdout, format="%(levelname)s
 from rabic_contract.rt import RealtimeConfig, RealtimeScope
 stop = threading.Event()
 early = threading.Thread(target=stop.wait, name="early"); early.start()
-with RealtimeScope(RealtimeConfig(), "test loop", rescan_s=0.1) as rt:
+with RealtimeScope(RealtimeConfig(enabled=True), "test loop", rescan_s=0.1) as rt:
     late = threading.Thread(target=stop.wait, name="late"); late.start()
     time.sleep(0.6)  # a few rescans
     policies = {int(t): os.sched_getscheduler(int(t)) for t in os.listdir("/proc/self/task")}
@@ -43,8 +43,8 @@ def _run(prefix: list[str]) -> str:
     return out.stdout
 
 
-def test_real_time_is_the_default() -> None:
-    assert RealtimeConfig().enabled
+def test_real_time_is_opt_in() -> None:
+    assert not RealtimeConfig().enabled and RealtimeConfig(enabled=True).enabled
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
@@ -63,7 +63,6 @@ def test_a_refusal_is_one_warning_line_naming_what_and_the_cost() -> None:
     warnings = [line for line in out.splitlines() if line.startswith("WARNING")]
     assert len(warnings) == 1, out
     assert "refused" in warnings[0] and "SCHED_FIFO" in warnings[0] and "reflex" in warnings[0], warnings
-    assert "--no-rt" in warnings[0]
     assert "FIFO 0 OF" in out
 
 
@@ -71,7 +70,7 @@ RESTORE = r"""
 import os, threading
 from rabic_contract.rt import RealtimeConfig, RealtimeScope
 before = os.sched_getscheduler(0), os.sched_getaffinity(0)
-with RealtimeScope(RealtimeConfig(cpus=frozenset({0})), "test loop", rescan_s=0.1):
+with RealtimeScope(RealtimeConfig(enabled=True, cpus=frozenset({0})), "test loop", rescan_s=0.1):
     inside = os.sched_getscheduler(0), os.sched_getaffinity(0)
 after = os.sched_getscheduler(0), os.sched_getaffinity(0)
 print(before == after, inside[0] == os.SCHED_FIFO, inside[1] == {0})
