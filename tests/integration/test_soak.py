@@ -17,7 +17,7 @@ generous bounds that catch breakage (the figures themselves are the benchmark's)
 
 The dashboard is left out: a headless chromium rendering WebGL in software wants ~1.5
 cores of this 2-core budget, and the browser suite already covers the page.
-The loop runs in real time (the default; ``test_recording.py`` says why a recording needs
+The loop runs in real time (``--rt``; ``test_recording.py`` says why a recording needs
 it on a loaded machine: without it a sender's transmit thread can wait long enough for
 Zenoh to drop samples at the sender, for every subscriber).
 """
@@ -59,6 +59,7 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
         str(png),
         "--logs",
         str(tmp_path / "logs"),
+        "--rt",
     )
     code = soak.wait(MINUTES * 60 + 300)
     assert code == 0, soak.output()[-4000:]
