@@ -19,6 +19,7 @@ from rabic_contract.errors import DecodeError
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import HealthMsg
 from rabic_contract.proc import Child, rabic_argv, stop_all, wait_any
+from rabic_contract.rt import add_rt_switch
 from rabic_contract.zenoh_config import (
     DEFAULT_HUB_ENDPOINT,
     ZenohOptions,
@@ -63,19 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", choices=("rabic", "pd"), default="rabic")
     parser.add_argument("--no-dashboard", action="store_true")
     parser.add_argument("--port", type=int, default=8080, help="dashboard port")
-    parser.add_argument(
-        "--no-rt",
-        dest="rt",
-        action="store_false",
-        help=argparse.SUPPRESS,
-    )
-    parser.add_argument(
-        "--rt",
-        dest="rt",
-        action="store_true",
-        help="real time for emulator and controller, each on its own CPU",
-    )
-    parser.set_defaults(rt=False)
+    add_rt_switch(parser, "real time for emulator and controller, each on its own CPU")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--record", help="record every message to this MCAP file")
     parser.add_argument(

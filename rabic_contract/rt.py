@@ -327,6 +327,14 @@ def _thread_ids() -> list[int]:
         return []
 
 
+def add_rt_switch(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """``--rt`` (``--no-rt``, the default, is accepted too) for a command that starts loop
+    processes and chooses their CPUs itself (`rabic up`, the loop benchmarks)."""
+    parser.add_argument("--no-rt", dest="rt", action="store_false", help=argparse.SUPPRESS)
+    parser.add_argument("--rt", dest="rt", action="store_true", help=help_text)
+    parser.set_defaults(rt=False)
+
+
 def add_rt_arguments(parser: argparse.ArgumentParser) -> None:
     """``--rt`` (``--no-rt``: the default, normal scheduling) and ``--cpus``."""
     group = parser.add_mutually_exclusive_group()

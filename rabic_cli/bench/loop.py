@@ -27,6 +27,7 @@ from rabic_cli.bench.results import (
 from rabic_cli.bench.udp import ping
 from rabic_contract.clock import summarize_us
 from rabic_contract.proc import Child, free_port, stop_all
+from rabic_contract.rt import add_rt_switch
 
 log = logging.getLogger("rabic.bench")
 
@@ -39,19 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--model", choices=("fr3", "wmm"), default="fr3")
     parser.add_argument("--json", help="write the figures to this file")
-    parser.add_argument(
-        "--no-rt",
-        dest="rt",
-        action="store_false",
-        help=argparse.SUPPRESS,
-    )
-    parser.add_argument(
-        "--rt",
-        dest="rt",
-        action="store_true",
-        help="real time for emulator and controller, each on its own CPU",
-    )
-    parser.set_defaults(rt=False)
+    add_rt_switch(parser, "real time for emulator and controller, each on its own CPU")
     parser.add_argument("--dashboard", action="store_true", help="also run with dashboard + browser")
     parser.add_argument(
         "--load", type=int, default=0, help="N busy processes at normal priority during every measurement"

@@ -47,6 +47,7 @@ from rabic_contract.errors import ParameterError
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import REFLEX_COMMUNICATION, VERB_RECOVER, VERB_RESTART_SCENARIO, HealthMsg
 from rabic_contract.proc import Child, ChildError, free_port, rabic_argv, stop_all
+from rabic_contract.rt import add_rt_switch
 from rabic_contract.zenoh_config import ZenohOptions, open_session
 
 TAIL_PERIOD_S = 2.0
@@ -124,19 +125,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--png", help="the figure (default: next to --json, else soak-MODEL.png)")
     parser.add_argument("--row-seconds", type=float, default=60.0, help="seconds per row (default: 60)")
     parser.add_argument("--warmup-seconds", type=float, default=60.0, help="RSS growth counts after this")
-    parser.add_argument(
-        "--no-rt",
-        dest="rt",
-        action="store_false",
-        help=argparse.SUPPRESS,
-    )
-    parser.add_argument(
-        "--rt",
-        dest="rt",
-        action="store_true",
-        help="real time for emulator and controller, each on its own CPU",
-    )
-    parser.set_defaults(rt=False)
+    add_rt_switch(parser, "real time for emulator and controller, each on its own CPU")
     parser.add_argument("--logs", help="keep the processes' logs in this directory")
     parser.add_argument("--verbose", action="store_true")
 
