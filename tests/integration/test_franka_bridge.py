@@ -197,6 +197,11 @@ class TestDriver:
         self.lock = threading.Lock()
         self.seq = 0
 
+    def stop(self) -> None:
+        """Answer no more states; returns once a command being sent has gone out."""
+        with self.lock:
+            self.active = False
+
     def torque(self, n: int) -> np.ndarray:
         tau = np.zeros(7)
         if n < 300:
@@ -206,13 +211,13 @@ class TestDriver:
         return tau
 
     def __call__(self, sample: zenoh.Sample) -> None:
-        if not self.active:
-            return
         try:
             msg: StateMsg = decode_state(sample.payload.to_bytes(), 7)
         except Exception:
             return
-        with self.lock:
+        with self.lock:  # active is read under the lock: after stop() nothing more is sent
+            if not self.active:
+                return
             n, s = self.answered, msg.seq
             if n % 25 == 0:
                 self._bad(s)
@@ -255,7 +260,7 @@ def test_state_is_what_libfranka_reads_and_bad_commands_never_reach_it(
     subs.append(zsession.declare_subscriber(KEYS.state, driver))
     robot_ok(control_request(zsession, ROBOT, "test-ctl", "claim"), "claim")
     wait_for(lambda: driver.answered >= 900, 120, "900 states answered")
-    driver.active = False
+    driver.stop()  # no command of the holder may arrive after its release (counted as "lease")
     robot_ok(control_request(zsession, ROBOT, "test-ctl", "release"), "release")
     bridge.wait_output("safe stop (released) done", 60)
     h = last_health(health, lambda h: all(h.rejected.get(r, 0) for r in driver.bad), 10, "rejections")
