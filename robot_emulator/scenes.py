@@ -264,21 +264,42 @@ class WMMSceneParams:
     0.60 m long along the path: as the base advances (0.57 m after the impact) the PD arm,
     stalled against the face, slides along it and stays in contact. It is 0.36 m wide along
     the push: with the wrist pushing ~0.18 m above its bottom, ``μ h = 0.9 · 0.18 = 0.16 <
-    w/2 = 0.18``, so a pushed box slides rather than tips.
+    w/2 = 0.18``, so a box pushed on a flat support slides rather than tips (measured: tilt
+    < 0.5° while it slides 0.17 m); only the yellow box's edge tips it (below).
 
     **Which boxes move** is set by the robot, not by the box: the FR3 sweeping joint 1 (and
     joint 3, on the same axis while joint 2 is 0) at 87 Nm pushes ~87 / 0.5 ≥ 170 N at the
     flange, and its reaction is a yaw moment on the base that the drive wheels hold with at
     most ``2 τ_wheel b / r = 2 · 8 · 0.25 / 0.1 = 40 Nm`` (the casters swivel, see
     ``caster_kind``). The light boxes (22 / 44 N of friction) are carried by the sweep for
-    its whole reach (~0.18 m, measured the same for 2–6 kg); the 20 kg box (177 N) needs
-    PD's full push, the base yields in yaw (0.36–0.42 rad measured) and the box moves only
-    0.08–0.13 m (16–24 kg): the paper's "pushed; however, the robot lacks sufficient
-    actuation power to sustain the motion". The yellow box is large enough that none falls
-    off: whether a pushed box falls is then decided by where it stands, not by its mass, and
-    an edge placed between the two travels separates them by 2–3 cm only (measured with the
-    edge 0.14 m from the box's centre: the 16 and 20 kg boxes fell too). So the light boxes
-    are pushed ~0.18 m, not knocked over (the paper's A.1/A.2 differ; see the README).
+    its whole reach: their centre moves 0.166 m across the path (0.54 → 0.706 m, and 0.06 m
+    along it), measured the same for 2–6 kg and contact time constants 0.02–0.1 s on a
+    yellow box too large to fall from. The 20 kg box (177 N) needs PD's full push, the base
+    yields in yaw (0.33–0.45 rad) and the box moves only 0.07–0.13 m across (16–24 kg): the
+    paper's "pushed; however, the robot lacks sufficient actuation power to sustain the
+    motion".
+
+    **Which boxes fall** is decided by that difference of travel, as in the paper ("PD
+    control pushes the box until it falls, while the 20 kg box moves without knocking
+    over"): the red box stands at the yellow box's far edge (``yellow_box_size_m``), its
+    centre 0.17 m inside it, its far face 1 cm beyond it. Once part of the box overhangs, it
+    pivots on that edge, and a push F at height h tips it when F h > m g d (d: centre to
+    edge); at the sliding force μ m g that holds for d < μ h ≈ 0.16–0.19 m (the wrist meets
+    the face 0.16–0.22 m above the box's bottom), so every pushed box starts to tilt on the
+    edge. Whether it goes over is whether the push keeps coming: the sweep carries a light
+    box on to the end of its reach and turns it over the edge (it falls onto the table: tilt
+    > 90°, every 2–6 kg box at 0.02, 0.05 and 0.1 s); PD's push on a heavy box stalls when
+    the base yields in yaw and leaves it leaning on the edge (16–24 kg: tilt ≤ 11°, pushed
+    0.07–0.12 m). What separates them is whether PD's push (~200 N sustained, limited by the
+    base's yaw) beats the box's friction with force to spare; the threshold lies between 10
+    and 13 kg (12 kg falls on the padded contact only). It holds only within a window of the
+    edge's position, measured over the same masses and time constants: the edge at
+    0.70–0.715 m works; at 0.695 m the 16 kg box on the stiff contact goes over too (tilt
+    49°; at 0.69 m also at 0.05 s), at 0.72 m the 2–3 kg boxes on the stiff contact stay
+    (tilt 13° and 38°): 0.71 m sits 1–1.5 cm inside the first limit, 0.5–1 cm inside the
+    second. RABIC does not carry any box (B.1/B.2 move it
+    0.1–5 cm, tilt < 0.5°; B.3 < 1 mm), so the edge changes no B run (every B metric within
+    a few newtons of the scene without it).
 
     Contact properties: the red box's contacts take its own ``red_box_solref`` (priority),
     MuJoCo's stiff default 0.02 s by default ("collisions with a stiff object", Section 4);
@@ -353,10 +374,19 @@ class WMMSceneParams:
         arm_yaw_rad: yaw of FR3 link0 on the base [rad]: −π/2 makes the paper's pose reach
             forward at θ1 = 0 and sweep out to the left (see above).
         table_xy_m: table centre [m].
-        table_size_m: table (x, y) footprint and top thickness [m].
+        table_size_m: table (x, y) footprint and top thickness [m]. The top is 0.02 m thick,
+            its underside at 0.43 m, 3 cm above the base's top: the table's near edge is only
+            5 cm outside the base's flank, and when PD's push on the 20 kg box yaws the base
+            (0.45 rad) its front corner passes under the table top. With a 0.04 m top (1 cm
+            of clearance) the corner struck it (408 N at 5.0 s in A.3, the base rising on its
+            suspension), a robot–table contact that is not the paper's collision and that
+            counted in A.3's force (its last second 293 instead of 171 N).
         table_top_z_m: height of the table top [m].
         yellow_box_xy_m: yellow box centre (x, y) [m]; it stands on the table top.
-        yellow_box_size_m: yellow box full size [m].
+        yellow_box_size_m: yellow box full size [m]: 0.35 m across the path puts its far
+            edge at y = 0.71 m, 0.17 m beyond the red box's centre, where the sweep's reach
+            tips the light boxes over it and PD's stalled push does not tip the 20 kg box
+            (see "Which boxes fall"); its inner face stays flush with the red box's.
         yellow_box_mass_kg: yellow box mass [kg] (welded to the world).
         red_box_xy_m: red box centre (x, y) [m]; it rests on the yellow box.
         red_box_size_m: red box full size [m].
@@ -403,10 +433,10 @@ class WMMSceneParams:
     caster_solref: _Vec2 = (0.1, 1.0)
     arm_yaw_rad: float = -math.pi / 2
     table_xy_m: _Vec2 = (0.90, 0.70)
-    table_size_m: _Vec3 = (1.20, 0.80, 0.04)
+    table_size_m: _Vec3 = (1.20, 0.80, 0.02)  # underside 3 cm above the base top: the yawed base passes
     table_top_z_m: float = 0.45
-    yellow_box_xy_m: _Vec2 = (0.90, 0.63)
-    yellow_box_size_m: _Vec3 = (0.80, 0.54, 0.17)
+    yellow_box_xy_m: _Vec2 = (0.90, 0.535)  # y 0.36–0.71 m: far edge 0.17 m past the red box's centre
+    yellow_box_size_m: _Vec3 = (0.80, 0.35, 0.17)
     yellow_box_mass_kg: float = 25.0
     red_box_xy_m: _Vec2 = (0.90, 0.54)
     red_box_size_m: _Vec3 = (0.60, 0.36, 0.30)

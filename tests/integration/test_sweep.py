@@ -12,6 +12,7 @@ import contextlib
 import csv
 import json
 import os
+import secrets
 import shutil
 import signal
 import subprocess
@@ -120,7 +121,18 @@ RAY_ENV = {
 
 
 @pytest.fixture(scope="module")
-def ray_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+def ray_env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
+    """:data:`RAY_ENV` plus this cluster's own authentication token: Ray (2.61 here) starts
+    a head only with token authentication, and its servers bind every interface, so the
+    token is what keeps other machines out; the driver and the workers read the same file."""
+    token = tmp_path_factory.mktemp("ray-auth") / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    token.chmod(0o600)
+    return {**RAY_ENV, "RAY_AUTH_TOKEN_PATH": str(token)}
+
+
+@pytest.fixture(scope="module")
+def ray_cluster(tmp_path_factory: pytest.TempPathFactory, ray_env: dict[str, str]) -> Iterator[str]:
     """A real one-node Ray cluster on loopback (`ray start --head --block`), torn down with
     every process it started (found as its descendants), also when a test fails."""
     pytest.importorskip("ray", reason="ray is in the test extra (pip install -e '.[test]')")
@@ -142,7 +154,7 @@ def ray_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         "--runtime-env-agent-port", str(free_port()), "--metrics-export-port", str(free_port()),
         "--disable-usage-stats", "--temp-dir", str(temp_dir),
     ]  # fmt: skip
-    head = Child("ray-head", argv, log, env={**RAY_ENV, "PYTHONPATH": pythonpath}).start()
+    head = Child("ray-head", argv, log, env={**ray_env, "PYTHONPATH": pythonpath}).start()
     seen: dict[int, psutil.Process] = {}
 
     def descendants() -> None:
@@ -166,9 +178,11 @@ def ray_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         shutil.rmtree(temp_dir, ignore_errors=True)
 
 
-def test_ray_cluster_gives_the_local_results(local_sweep: Path, ray_cluster: str, tmp_path: Path) -> None:
+def test_ray_cluster_gives_the_local_results(
+    local_sweep: Path, ray_cluster: str, ray_env: dict[str, str], tmp_path: Path
+) -> None:
     out = tmp_path / "ray"
-    res = sweep(*GRID, "--out", str(out), "--engine", "ray", "--address", ray_cluster, env=RAY_ENV)
+    res = sweep(*GRID, "--out", str(out), "--engine", "ray", "--address", ray_cluster, env=ray_env)
     assert res.returncode == 0, res.stderr[-3000:]
     assert without_wall(rows(out / "results.csv")) == without_wall(rows(local_sweep / "results.csv"))
     assert (out / "claims.csv").read_text() == (local_sweep / "claims.csv").read_text()
@@ -185,7 +199,7 @@ def _ray_task_processes() -> list[psutil.Process]:
     return out
 
 
-def test_killed_ray_worker_run_is_retried(ray_cluster: str, tmp_path: Path) -> None:
+def test_killed_ray_worker_run_is_retried(ray_cluster: str, ray_env: dict[str, str], tmp_path: Path) -> None:
     out = tmp_path / "ray-kill"
     args = [
         "B.3",
@@ -198,7 +212,7 @@ def test_killed_ray_worker_run_is_retried(ray_cluster: str, tmp_path: Path) -> N
     proc = Child(
         "sweep", rabic_argv("sweep", *args, "--out", str(out), "--engine", "ray", "--address", ray_cluster),
         tmp_path / "sweep.log",
-        env=RAY_ENV,
+        env=ray_env,
     ).start()  # fmt: skip
     try:
         victim = wait_for(_ray_task_processes, 300, "a Ray worker running a sweep task", poll_s=0.05)[0]

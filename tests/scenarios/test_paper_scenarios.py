@@ -37,16 +37,8 @@ def metrics(key: str) -> dict[str, Any]:
     return _cache[key]
 
 
-# claim name, roles -> why it cannot hold in the emulated scene (measured)
-PHYSICAL_BOUNDS: dict[tuple[str, tuple[str, ...]], str] = {
-    **{
-        ("pd_knocks_light_box_over", (name,)): (
-            "the arm's sweep carries every box it can slide (2-6 kg measured alike: 0.18 m) "
-            "and whether one falls is decided by where it stands, not by its mass"
-        )
-        for name in ("A.1", "A.2")
-    },
-}
+# claim name, roles -> why it cannot hold in the emulated scene (measured); none today
+PHYSICAL_BOUNDS: dict[tuple[str, tuple[str, ...]], str] = {}
 
 
 def _id(spec: ClaimSpec) -> str:
