@@ -45,6 +45,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="Foxglove channels for every N-th state (default 20: the 50 Hz of monitor; 1: all)",
     )
     parser.add_argument("--verbose", action="store_true")
+    parser.add_argument(
+        "--normal-priority",
+        action="store_true",
+        help="run at nice 0 (default: nice -10 where permitted, above a browser, below the loops)",
+    )
     add_zenoh_arguments(parser)
 
 
@@ -74,5 +79,6 @@ def run(ns: argparse.Namespace) -> int:
             chunk_s=ns.chunk_seconds,
             zenoh=options_from_args(ns),
             taps=_taps(ns.foxglove, ns.foxglove_every),
+            raise_priority=not ns.normal_priority,
         )
     )

@@ -34,8 +34,10 @@ readable with :func:`read_recording`; SIGINT/SIGTERM finish the file with its su
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import os
 import queue
 import sys
 import threading
@@ -598,6 +600,8 @@ class RecordConfig:
         chunk_s: close and flush a chunk at least this often [s].
         zenoh: how to open the session.
         taps: extra channels from the decoded messages (the CLI adds the Foxglove ones).
+        raise_priority: run at :data:`RECORDER_NICE` (`rabic record` does, unless told
+            ``--normal-priority``).
     """
 
     robot_id: str
@@ -606,6 +610,7 @@ class RecordConfig:
     chunk_s: float = 1.0
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
     taps: tuple[TapFactory, ...] = ()
+    raise_priority: bool = False
 
     def __post_init__(self) -> None:
         validate_robot_id(self.robot_id)
@@ -615,9 +620,40 @@ class RecordConfig:
             raise ParameterError("chunk-seconds", f"got {self.chunk_s}", "0.01 to 60 [s]")
 
 
+RECORDER_NICE = -10
+"""The recorder's nice value (and its autogroup's, when it leads its own session): above
+every ordinary process, below the real-time loops. At nice 0 a browser on the dashboard
+took the CPU it needed (in a soak it wrote ~52 000 of the 60 000 states a minute, its queue
+growing 11-21 MB a minute); at SCHED_FIFO it pushed a CPU past the kernel's real-time budget
+(``sched_rt_runtime_us``: 95 % of each second) together with a loop process pinned there,
+and the kernel then stopped every real-time thread on that CPU for the rest of the second
+(50 ms without states, a reflex). It needs ~45-70 % of a core for 2 000 messages a second."""
+
+
+def raise_priority(nice: int = RECORDER_NICE) -> bool:
+    """This process at ``nice`` (threads started afterwards inherit it) and, if it leads
+    its own session, its autogroup too (the fair scheduler shares the CPU between sessions
+    first). Where not permitted (no CAP_SYS_NICE) one warning; returns whether it applied."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except OSError as exc:
+        log.warning(
+            "recorder: cannot raise its priority to nice %d (%s): a busy machine can make it fall behind",
+            nice,
+            exc,
+        )
+        return False
+    if os.getsid(0) == os.getpid():
+        with contextlib.suppress(OSError):
+            Path("/proc/self/autogroup").write_text(str(nice))
+    return True
+
+
 def record(cfg: RecordConfig) -> int:
     """Record until a signal or ``duration_s``; returns the exit code."""
     cfg.out.parent.mkdir(parents=True, exist_ok=True)
+    if cfg.raise_priority:
+        raise_priority()  # before the session: Zenoh's threads inherit it
     with open_session(cfg.zenoh) as session, open(cfg.out, "wb") as fh:
         rec = Recorder(session, cfg.robot_id, fh, chunk_s=cfg.chunk_s, taps=cfg.taps)
         timer = None
