@@ -26,7 +26,7 @@ class LoopBenchConfig:
     seconds: float = 60.0
     model: str = "fr3"
     json_path: str | None = None
-    rt: bool = False
+    rt: bool = True
     dashboard: bool = False
     zenoh_cfg: tuple[str, ...] = ()
     load: int = 0

@@ -88,7 +88,7 @@ class SoakConfig:
     png_path: Path | None = None
     row_s: float = 60.0
     warmup_s: float = 60.0
-    rt: bool = False
+    rt: bool = True
     logs: Path | None = None
 
     def __post_init__(self) -> None:
@@ -355,8 +355,8 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
                 children += _start_dashboard(cfg.model, hub, workdir, cfg.screenshot_path)
             _wait_driven(tally, children, recovery, START_TIMEOUT_S)  # after the page's load
             recoveries_at_start = recovery.sent
-            for c in children:
-                sampler.watch(c.name, c.pid)
+            for c in children:  # the browser with its processes; the loops without their idle pollers
+                sampler.watch(c.name, c.pid, tree=c.name == "browser")
             sampler.watch("bench", os.getpid(), tree=False)
             print(
                 f"soak: {cfg.model} scenario {scenario.name}, {cfg.minutes:g} min, rows of {cfg.row_s:g} s, "
