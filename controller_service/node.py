@@ -42,7 +42,7 @@ from rabic_contract.messages import (
 )
 from rabic_contract.ratelog import RateLimitedLog
 from rabic_contract.robot import MODE_ESTOP, MODE_MOVE, MODE_REFLEX, RobotMeta, RobotState
-from rabic_contract.rt import RealtimeConfig, RealtimeScope
+from rabic_contract.rt import RealtimeConfig, RealtimeScope, freeze_heap
 
 log = logging.getLogger("rabic.controller")
 
@@ -127,7 +127,9 @@ class ControllerNode:
         self._reclaim = threading.Event()
         self._lost: LeaseRefused | None = None
         self._last_rx_ns = 0
-        self._stop = threading.Event()
+        self._stop = threading.Event()  # end run()
+        self._halt = threading.Event()  # answer no more states (after the lease is given back)
+        self._holding = False  # the robot granted our lease claim (and it was not released)
         self._step_lock = threading.Lock()
         self._telemetry_seq = 0
         self._first = True
@@ -184,6 +186,7 @@ class ControllerNode:
         self.controllers = dict(controllers)
         self.active = active
         self._warm_up()
+        freeze_heap()  # before the first state: no collection of the start-up heap in a step
 
     def _warm_up(self, steps: int = 300) -> None:
         """Run each controller on a synthetic state so the first real ticks are not slow
@@ -214,9 +217,13 @@ class ControllerNode:
                 f"robot {meta.robot_id!r} refused the command lease: it is held by "
                 f"controller {robot[0].lease_holder!r}; stop that controller first"
             )
+        self._holding = True
 
     def release(self) -> None:
-        """Give the lease back (best effort)."""
+        """Give the lease back (best effort; nothing to do if it is not held)."""
+        if not self._holding:
+            return
+        self._holding = False
         with contextlib.suppress(zenoh.ZError):
             control_request(
                 self.session,
@@ -258,7 +265,7 @@ class ControllerNode:
         """One control step, run in the state subscriber's callback (Zenoh's receiving
         thread, so no thread hand-off sits in the round trip): decode, answer a repeated
         state again, drop a reordered one, (re)start if needed, compute, publish."""
-        if self._stop.is_set():
+        if self._halt.is_set():
             return
         now = time.monotonic_ns()
         msg = self._decode(sample)
@@ -282,6 +289,7 @@ class ControllerNode:
             if st.tick % self._tele_every == 0 and self._tele_pub is not None:
                 self._tele_pub.put(encode_telemetry(self._telemetry(msg, ctrl)))
             if self.cfg.steps is not None and self.states >= self.cfg.steps:
+                self._halt.set()
                 self._stop.set()
 
     def _decode(self, sample: zenoh.Sample) -> StateMsg | None:
@@ -397,6 +405,10 @@ class ControllerNode:
             with RealtimeScope(cfg.rt, "controller", log):
                 self._watch()
         finally:
+            # the lease goes back while states are still answered: a robot in real time sees
+            # the motion end (idle, nothing counted), not 20 missed commands and a reflex
+            self.release()
+            self._halt.set()
             sub.undeclare()
             with self._step_lock:  # let a running step finish before the publishers go
                 ctl.undeclare()

@@ -124,7 +124,7 @@ class BridgeConfig:
     record_file: str | None = None
     record_cycles: int = 120_000
     health_every: int = 100
-    rt: bool = False
+    rt: bool = True
     rt_cpus: frozenset[int] = frozenset()
     zenoh: ZenohOptions = field(default_factory=lambda: ZenohOptions(hub=True))
 

@@ -113,7 +113,7 @@ def serve(cfg: ControllerRunConfig) -> int:
         try:
             served = run_until_signal(node.run, node.stop, name="control")
         finally:
-            node.release()
+            node.release()  # if run() did not (it gives the lease back before it stops answering)
             if recorder is not None and cfg.log_file:
                 recorder.save(cfg.log_file)
         log.info(

@@ -47,7 +47,7 @@ class UpConfig:
     scenario: str | None = None
     controller: str = "rabic"
     dashboard: bool = True
-    rt: bool = False
+    rt: bool = True
     duration_s: float | None = None
     zenoh_argv: list[str] = field(default_factory=list)
     record: str | None = None

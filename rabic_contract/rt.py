@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
+import gc
 import logging
 import os
 import threading
@@ -19,8 +20,16 @@ from dataclasses import dataclass, field
 from types import TracebackType
 
 from rabic_contract.errors import ParameterError
+from rabic_contract.idle_poll import IdlePoller, cpus_halt_when_idle
 
 log = logging.getLogger("rabic.rt")
+
+LOOP_PRIORITY_STEP = 10
+"""The loop thread of a scope entered with ``loop_thread=True`` runs this much above the
+process's other threads. Measured on this 2-core VM (robot loop, everything on one CPU at
+SCHED_FIFO 50): the loop thread woke 106 µs (p50) after Zenoh's receiving thread had handed
+it the command, because at equal priority it waits until that thread has finished its own
+work and blocks; one step above, the hand-off preempts it at once."""
 
 MCL_CURRENT = 1
 MCL_FUTURE = 2
@@ -153,6 +162,17 @@ def parse_cpus(text: str | None) -> frozenset[int]:
         raise ParameterError("cpus", f"got {text!r}", "comma-separated CPU numbers, e.g. 1 or 0,1") from None
 
 
+def freeze_heap() -> None:
+    """Collect once, then move every object alive into the collector's permanent generation
+    (``gc.freeze``): a later collection walks only what was allocated after this. A loop
+    process holds ~100 000 tracked objects after its imports (Zenoh, MuJoCo, numpy); a full
+    collection of them took 16 ms (one in a 20 s loop run, measured on this 2-core VM: 16
+    periods without a tick), and after the freeze a collection costs microseconds. The 1 kHz path
+    itself allocates no lasting containers, so nothing is collected in steady state."""
+    gc.collect()
+    gc.freeze()
+
+
 def lower_timer_slack() -> None:
     """Ask Linux for 1 µs timer slack (default 50 µs), so short sleeps end on time."""
     with contextlib.suppress(OSError):
@@ -163,22 +183,26 @@ def lower_timer_slack() -> None:
 class RealtimeConfig:
     """The real-time settings of a loop process.
 
-    ``--rt`` asks for it in every loop process: a loop at normal priority on a small machine
-    misses deadlines as soon as something else wants the CPUs (a browser rendering the
-    dashboard in software took ~1.5 cores and tripped the communication reflex within 2 s in
-    the measurements of README's "The HIL runtime"). It is not yet the default: on by default
-    it made timing-sensitive tests flaky on this 2-core VM and still left a 20-30 ms stall.
+    Every loop process runs with it unless told ``--no-rt``: a loop at normal priority on a
+    small machine misses deadlines as soon as something else wants the CPUs (a browser
+    rendering the dashboard in software took ~1.5 cores and tripped the communication reflex
+    within 2 s in the measurements of README's "The HIL runtime"). The dataclass default is
+    off (a library user or a test opts in); the commands' default is on.
 
     Attributes:
         enabled: apply them (SCHED_FIFO on every thread, Zenoh's later ones included,
             locked memory, the 0 µs CPU latency request); False: normal scheduling.
         cpus: pin every thread of the process to these CPUs (empty: no pinning).
         priority: SCHED_FIFO priority, 1..99.
+        idle_poll: where idle CPUs halt and cannot be asked to poll (no ``cpuidle``
+            driver, e.g. a VM), keep the pinned CPUs polling between ticks
+            (:mod:`rabic_contract.idle_poll`); only with ``cpus``.
     """
 
     enabled: bool = False
     cpus: frozenset[int] = field(default_factory=frozenset)
     priority: int = 50
+    idle_poll: bool = True
 
     def __post_init__(self) -> None:
         if not 1 <= self.priority <= 99:
@@ -188,8 +212,9 @@ class RealtimeConfig:
 class RealtimeScope:
     """Holds a loop process's real-time settings from ``__enter__`` to ``__exit__``.
 
-    Entering lowers the timer slack (always) and, if ``cfg.enabled``, pins the process,
-    holds the 0 µs CPU latency request, puts every thread in SCHED_FIFO and locks memory.
+    Entering lowers the timer slack and freezes the heap (:func:`freeze_heap`), always, and,
+    if ``cfg.enabled``, pins the process, holds the 0 µs CPU latency request, puts every
+    thread in SCHED_FIFO and locks memory.
     Threads started later (Zenoh starts some lazily, e.g. on the first query) are put in
     SCHED_FIFO too: a watcher thread re-scans ``/proc/self/task`` every ``rescan_s``. One
     line is logged: what was applied, or (a warning) what was refused and what that costs.
@@ -211,11 +236,15 @@ class RealtimeScope:
         logger: logging.Logger | None = None,
         *,
         rescan_s: float = 0.5,
+        loop_thread: bool = False,
     ) -> None:
         self.cfg = cfg
+        # the thread entering the scope runs the loop: one priority step above the others
+        self._caller = threading.get_native_id() if loop_thread else 0
         self.role = role
         self._log = logger or log
         self._latency: CpuLatencyRequest | None = None
+        self._poller: IdlePoller | None = None
         self._rescan_s = rescan_s
         self._stop = threading.Event()
         self._watcher: threading.Thread | None = None
@@ -226,12 +255,23 @@ class RealtimeScope:
         self.refused: list[str] = []
 
     @property
+    def idle_polling(self) -> bool:
+        """Whether pollers keep the pinned CPUs awake (:mod:`rabic_contract.idle_poll`)."""
+        return self._poller is not None
+
+    @property
+    def poller_pids(self) -> list[int]:
+        """Process ids of this scope's idle pollers still running."""
+        return [] if self._poller is None else self._poller.pids
+
+    @property
     def latency(self) -> bool:
         """Whether the 0 µs CPU latency request is held."""
         return self._latency is not None and self._latency.active
 
     def __enter__(self) -> RealtimeScope:
         lower_timer_slack()
+        freeze_heap()
         cfg = self.cfg
         if not cfg.enabled:
             _normal_policy()  # not what a parent at SCHED_FIFO passed on: normal scheduling
@@ -243,6 +283,8 @@ class RealtimeScope:
         self._latency = CpuLatencyRequest(quiet=True)
         if not self._latency.active:
             self.refused.append("the 0 µs CPU latency request (/dev/cpu_dma_latency)")
+        if cfg.idle_poll and cfg.cpus and cpus_halt_when_idle():
+            self._poller = IdlePoller(cfg.cpus)  # before SCHED_FIFO: the pollers are forked normal
         if self._fifo_new_threads() == 0 and not self._done:
             self.refused.append("SCHED_FIFO (needs root or CAP_SYS_NICE)")
         else:
@@ -255,18 +297,19 @@ class RealtimeScope:
             self._log.warning(
                 "%s real time: refused %s; running without them, a loaded machine (e.g. a browser "
                 "on the dashboard) can make it miss deadlines and trip the communication reflex "
-                "(without --rt there is no such warning)",
+                "(--no-rt: normal scheduling, without this warning)",
                 self.role,
                 ", ".join(self.refused),
             )
         else:
             self._log.info(
                 "%s real time: SCHED_FIFO %d on %d threads (new ones too), memory locked, "
-                "0 µs CPU latency, CPUs %s",
+                "0 µs CPU latency, CPUs %s%s",
                 self.role,
                 cfg.priority,
                 self.threads,
                 sorted(cfg.cpus) or "any",
+                ", idle polling" if self.idle_polling else "",
             )
         return self
 
@@ -278,7 +321,8 @@ class RealtimeScope:
                 continue
             try:
                 old = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(self.cfg.priority))
+                prio = self.cfg.priority + (LOOP_PRIORITY_STEP if tid == self._caller else 0)
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(min(prio, 99)))
             except (OSError, AttributeError):
                 continue  # refused, or the thread ended meanwhile
             self._done[tid] = old
@@ -310,6 +354,9 @@ class RealtimeScope:
         if self._latency is not None:
             self._latency.close()
             self._latency = None
+        if self._poller is not None:
+            self._poller.close()
+            self._poller = None
 
 
 def _normal_policy() -> None:
@@ -328,30 +375,38 @@ def _thread_ids() -> list[int]:
 
 
 def add_rt_switch(parser: argparse.ArgumentParser, help_text: str) -> None:
-    """``--rt`` (``--no-rt``, the default, is accepted too) for a command that starts loop
+    """``--no-rt`` (``--rt``, the default, is accepted too) for a command that starts loop
     processes and chooses their CPUs itself (`rabic up`, the loop benchmarks)."""
-    parser.add_argument("--no-rt", dest="rt", action="store_false", help=argparse.SUPPRESS)
-    parser.add_argument("--rt", dest="rt", action="store_true", help=help_text)
-    parser.set_defaults(rt=False)
+    parser.add_argument("--rt", dest="rt", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--no-rt", dest="rt", action="store_false", help=help_text)
+    parser.set_defaults(rt=True)
 
 
 def add_rt_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--rt`` (``--no-rt``: the default, normal scheduling) and ``--cpus``."""
+    """``--rt`` (the default: real time where permitted), ``--no-rt``, ``--cpus`` and
+    ``--no-idle-poll``."""
     group = parser.add_mutually_exclusive_group()
     group.add_argument(
         "--no-rt",
         dest="rt",
         action="store_false",
-        help="normal scheduling (the default)",
+        help="normal scheduling (the default is real time where permitted)",
     )
     group.add_argument(
         "--rt",
         dest="rt",
         action="store_true",
-        help="SCHED_FIFO on every thread, locked memory, 0 µs CPU latency",
+        help="SCHED_FIFO on every thread, locked memory, 0 µs CPU latency (the default)",
     )
-    parser.set_defaults(rt=False)
+    parser.set_defaults(rt=True)
     parser.add_argument("--cpus", help="pin the process to these CPUs (e.g. 1 or 0,1)")
+    parser.add_argument(
+        "--no-idle-poll",
+        dest="idle_poll",
+        action="store_false",
+        help="let the pinned CPUs halt between ticks (default with --rt and --cpus where idle "
+        "CPUs cannot be told to poll, e.g. a VM: a SCHED_IDLE poller per CPU)",
+    )
 
 
 def rt_from_args(ns: argparse.Namespace, priority: int = 50) -> RealtimeConfig:
@@ -360,4 +415,9 @@ def rt_from_args(ns: argparse.Namespace, priority: int = 50) -> RealtimeConfig:
     Raises:
         ParameterError: ``--cpus`` is not a list of CPU numbers.
     """
-    return RealtimeConfig(enabled=bool(ns.rt), cpus=parse_cpus(ns.cpus), priority=priority)
+    return RealtimeConfig(
+        enabled=bool(ns.rt),
+        cpus=parse_cpus(ns.cpus),
+        priority=priority,
+        idle_poll=bool(getattr(ns, "idle_poll", True)),
+    )

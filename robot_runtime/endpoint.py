@@ -168,6 +168,9 @@ class RobotEndpoint:
             self._rlog.warning(exc.reason, "rejected command: %s", exc)
             return
         if not self.lease.accepts(cmd.controller_id, t_rx):
+            if self.lease.just_released(cmd.controller_id, t_rx):
+                mon.stale += 1  # in flight while its sender released the lease: late, not foreign
+                return
             mon.rejected.add(REJECT_LEASE)
             self._rlog.warning(
                 "lease",

@@ -1,8 +1,9 @@
 """The robot-side control loop: one loop for real time and lock-step.
 
-Real time: the emulator owns a 1 kHz clock with absolute deadlines ``t0 + k·period``. At
-each tick it publishes state ``k`` and waits for the command answering it until the
-deadline (period minus ``margin_ns``, the time the next physics step needs). A command in
+Real time: the emulator owns a 1 kHz clock with absolute ticks ``t0 + k·period``. At each
+tick it publishes state ``k`` and waits for the command answering it until the deadline,
+period minus ``margin_ns`` (the time the next physics step needs) after the state's
+publication: the emulator's own stepping never counts against the controller. A command in
 time is applied for the next period; otherwise the last torque is reused (FCI semantics)
 and the miss counted; 20 consecutive misses trip the communication reflex (safe stop,
 held until ``recover``). Lock-step: the same loop with no deadline: it waits for each
@@ -108,7 +109,7 @@ class RobotLoop:
         """Run until stopped or ``steps`` commands; returns the number of commands handled."""
         cfg = self.cfg
         old_switch = sys.getswitchinterval()
-        with RealtimeScope(cfg.rt, "robot loop", log):
+        with RealtimeScope(cfg.rt, "robot loop", log, loop_thread=True):
             sys.setswitchinterval(1e-4)  # the command thread must not wait 5 ms for the GIL
             state = self.backend.state()
             self._t_next = time.monotonic_ns()
@@ -175,7 +176,9 @@ class RobotLoop:
         if unheld:
             ep.close_window(seq, quiet=True)
             return self._zero
-        deadline = self._t_next + self._period_ns - cfg.margin_ns
+        # from the state's publication, not from the tick: the time this emulator took to
+        # step and publish (the real robot publishes at its tick) is not the controller's
+        deadline = t_send + self._period_ns - cfg.margin_ns
         if self._wait(seq, state, t_send, deadline) is None and self.stopped:
             raise Stopped("stop requested")
         return self._last_tau

@@ -162,6 +162,7 @@ class Fuzzer:
     newest: int = -1
     genuine: list[bytes] = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
+    queries: list[object] = field(default_factory=list)
 
     def on_state(self, sample: zenoh.Sample) -> None:
         seq = msgpack.unpackb(sample.payload.to_bytes())["seq"]
@@ -205,7 +206,11 @@ class Fuzzer:
                         if self.rng.random() < 0.5:
                             ctl_pub.put(payload)
                         else:  # as a query: the robot and the controller both see it
-                            self.session.get(KEYS.control, payload=payload, target=zenoh.QueryTarget.ALL)
+                            # the reply handler is kept to the end: dropped, it may cancel a
+                            # query still on its way (one of ~1 000 went uncounted once)
+                            self.queries.append(
+                                self.session.get(KEYS.control, payload=payload, target=zenoh.QueryTarget.ALL)
+                            )
                         try:
                             decode_control(payload)
                         except DecodeError as exc:

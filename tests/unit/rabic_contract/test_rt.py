@@ -1,4 +1,5 @@
 """Real time on by default: every thread of a loop process in SCHED_FIFO, the late ones too,
+the loop thread a step above them, idle polling of the pinned CPUs where they would halt,
 and one warning line that says what was refused when the system refuses it.
 
 Each check runs in a child interpreter (the test process itself stays at normal priority).
@@ -31,20 +32,38 @@ stop.set(); early.join(); late.join()
 """
 
 
-def _run(prefix: list[str]) -> str:
-    out = subprocess.run(
-        [*prefix, sys.executable, "-c", SCRIPT],
+def _python(script: str, prefix: tuple[str, ...] = ()) -> subprocess.CompletedProcess[str]:
+    """``script`` in a child interpreter (after ``prefix``, e.g. setpriv) with this path."""
+    return subprocess.run(
+        [*prefix, sys.executable, "-c", script],
         capture_output=True,
         text=True,
         timeout=60,
         env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
     )
+
+
+def _run(prefix: list[str]) -> str:
+    out = _python(SCRIPT, tuple(prefix))
     assert out.returncode == 0, out.stderr
     return out.stdout
 
 
-def test_real_time_is_opt_in() -> None:
+def test_real_time_is_the_commands_default_and_a_library_opt_in() -> None:
+    import argparse
+
+    from rabic_contract.rt import add_rt_arguments, add_rt_switch, rt_from_args
+
     assert not RealtimeConfig().enabled and RealtimeConfig(enabled=True).enabled
+    p = argparse.ArgumentParser()
+    add_rt_arguments(p)
+    assert rt_from_args(p.parse_args([])).enabled
+    assert rt_from_args(p.parse_args([])).idle_poll
+    assert not rt_from_args(p.parse_args(["--no-rt"])).enabled
+    assert not rt_from_args(p.parse_args(["--no-idle-poll"])).idle_poll
+    q = argparse.ArgumentParser()
+    add_rt_switch(q, "real time")
+    assert q.parse_args([]).rt and q.parse_args(["--rt"]).rt and not q.parse_args(["--no-rt"]).rt
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
@@ -81,11 +100,55 @@ print(before == after, inside[0] == os.SCHED_FIFO, inside[1] == {0})
 def test_leaving_the_scope_restores_policy_and_cpus() -> None:
     """A loop run in a scope (a test, a benchmark in-process) leaves the process as it was:
     children started afterwards inherit no SCHED_FIFO."""
-    out = subprocess.run(
-        [sys.executable, "-c", RESTORE],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
-    )
+    out = _python(RESTORE)
     assert out.stdout.split() == ["True", "True", "True"], out.stdout + out.stderr
+
+
+LOOP_AND_POLL = r"""
+import os, threading, time
+from rabic_contract.idle_poll import cpus_halt_when_idle
+from rabic_contract.rt import LOOP_PRIORITY_STEP, RealtimeConfig, RealtimeScope
+stop = threading.Event()
+other = threading.Thread(target=stop.wait, name="other"); other.start()
+cfg = RealtimeConfig(enabled=True, cpus=frozenset({0}), priority=40)
+with RealtimeScope(cfg, "test loop", rescan_s=0.1, loop_thread=True) as rt:
+    me = os.sched_getparam(0).sched_priority
+    them = os.sched_getparam(other.native_id).sched_priority
+    print("PRIO", me, them, LOOP_PRIORITY_STEP)
+    pollers = rt.poller_pids
+    deadline = time.monotonic() + 10
+    while pollers and time.monotonic() < deadline:  # the poller sets its own policy first
+        if all(os.sched_getscheduler(p) == os.SCHED_IDLE and os.sched_getaffinity(p) == {0}
+               for p in pollers):
+            break
+        time.sleep(0.01)
+    time.sleep(0.2)  # its session and group weight come first
+    def lowest_share(p):  # own session, so own autogroup, at the weight of nice 19
+        group = f"/proc/{p}/autogroup"
+        return os.getsid(p) == p and (not os.path.exists(group) or open(group).read().split()[-1] == "19")
+    print("POLL", cpus_halt_when_idle(), rt.idle_polling, len(pollers),
+          all(os.sched_getscheduler(p) == os.SCHED_IDLE for p in pollers),
+          all(os.sched_getaffinity(p) == {0} for p in pollers),
+          all(lowest_share(p) for p in pollers))
+stop.set(); other.join()
+print("AFTER", [p for p in pollers if os.path.exists(f"/proc/{p}")])
+"""
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
+def test_loop_thread_runs_above_the_others_and_idle_cpus_are_polled_where_they_would_halt() -> None:
+    """The loop thread preempts Zenoh's threads of its own process (a command hand-off wakes
+    it at once); where idle CPUs halt (no cpuidle driver) one SCHED_IDLE poller per pinned
+    CPU keeps it awake, in a session (autogroup) of its own at nice 19 so that it takes no
+    share from other processes, and it is gone when the scope ends."""
+    out = _python(LOOP_AND_POLL)
+    lines = {line.split()[0]: line.split()[1:] for line in out.stdout.splitlines()}
+    assert "PRIO" in lines, out.stdout + out.stderr
+    me, them, step = map(int, lines["PRIO"])
+    assert (me, them) == (40 + step, 40)
+    halts, polling, n, idle, pinned, lowest = lines["POLL"]
+    if halts == "True":
+        assert (polling, n, idle, pinned, lowest) == ("True", "1", "True", "True", "True"), out.stdout
+    else:
+        assert (polling, n) == ("False", "0"), out.stdout
+    assert lines["AFTER"] == ["[]"], out.stdout

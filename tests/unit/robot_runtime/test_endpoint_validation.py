@@ -44,7 +44,7 @@ from rabic_contract.messages import (
 )
 from rabic_contract.robot import RobotMeta, RobotState
 from robot_runtime.endpoint import RobotEndpoint
-from robot_runtime.lease import CommandLease
+from robot_runtime.lease import RELEASE_GRACE_NS, CommandLease
 
 DOF = 7
 HOLDER = "ctl-holder"
@@ -216,10 +216,19 @@ def test_command_from_a_non_holder_is_lease(robot: Robot) -> None:
     s = robot.publish()
     robot.send(command(s, cid=OTHER))
     assert robot.ep.poll_command(s) is None
-    robot.ep.lease.release(HOLDER)
-    robot.send(command(s, cid=HOLDER))  # nobody holds it now
+    robot.ep.lease.release(HOLDER, time.monotonic_ns() - RELEASE_GRACE_NS)
+    robot.send(command(s, cid=HOLDER))  # nobody holds it now, and for longer than the grace
     assert robot.ep.poll_command(s) is None
     assert counts(robot.ep) == {"lease": 2, "stale": 0}
+
+
+def test_command_in_flight_at_its_senders_release_is_stale(robot: Robot) -> None:
+    s = robot.publish()
+    robot.ep.lease.release(HOLDER)  # a controller gives the lease back while answering states
+    robot.send(command(s, cid=HOLDER))  # its answer to the last state arrives after that
+    robot.send(command(s, cid=OTHER))  # not the one that released: an intruder
+    assert robot.ep.poll_command(s) is None
+    assert counts(robot.ep) == {"lease": 1, "stale": 1}
 
 
 def test_commands_in_a_safe_stop_are_ignored_not_counted(robot: Robot) -> None:
