@@ -403,12 +403,12 @@ class ControllerNode:
         sub = s.declare_subscriber(self.keys.state, zenoh.handlers.Callback(self._on_state, indirect=False))
         try:
             with RealtimeScope(cfg.rt, "controller", log):
-                self._watch()
+                try:
+                    self._watch()
+                finally:
+                    self._end_motion()
         finally:
-            # the lease goes back while states are still answered: a robot in real time sees
-            # the motion end (idle, nothing counted), not 20 missed commands and a reflex
-            self.release()
-            self._halt.set()
+            self._end_motion()  # if the scope itself failed
             sub.undeclare()
             with self._step_lock:  # let a running step finish before the publishers go
                 ctl.undeclare()
@@ -420,6 +420,18 @@ class ControllerNode:
         if self._lost is not None:
             raise self._lost
         return self.states
+
+    def _end_motion(self) -> None:
+        """Give the lease back while states are still answered, then answer no more.
+
+        Called inside the real-time scope: leaving it takes the threads out of SCHED_FIFO,
+        unlocks memory and stops the idle pollers, and on a loaded machine that took ~10-20
+        ms in which the answers came late or were dropped by the transport (the robot
+        counted a 20-miss reflex at every stop; a recorder missed the last ~8 commands).
+        After the release the robot is idle and counts nothing; a command in flight meanwhile
+        is counted as stale (:data:`robot_runtime.lease.RELEASE_GRACE_NS`)."""
+        self.release()
+        self._halt.set()
 
     def _watch(self) -> None:
         """Until stopped: mark a silent robot stale, and re-claim the lease when a step asks

@@ -196,6 +196,30 @@ def test_processes_exit_cleanly_on_sigterm(spawn, hub, zsession) -> None:
     emu.wait_output("emulator stopped", 1.0)
 
 
+def test_stopping_the_controller_in_motion_trips_no_reflex(spawn, hub, zsession) -> None:
+    """A controller stopped while it drives the robot gives the lease back before it stops
+    answering: the robot goes idle with no run of misses at the stop and no reflex (a real
+    FR3 would count every unanswered cycle until the reflex)."""
+    _states, commands, health, _subs = _observe(zsession)
+    # pinned as `rabic up` runs them (idle pollers too, on a VM)
+    emu = spawn("emulator", "emulator", "--model", "fr3", "--hub", hub, "--cpus", "1")
+    ctl = spawn("controller", "controller", "--robot", "fr3", "--hub", hub, "--cpus", "0")
+    wait_for(lambda: len(commands.snapshot()) > 1500, 30.0, "1500 commands")
+    before = wait_for(lambda: (h := health.last()) is not None and h.lease_holder and h, 5.0, "the lease held")
+    assert not before.reflex, before  # the run itself (a loaded machine may miss, not 20 in a row)
+    assert ctl.stop() == 0
+    t_stop = time.monotonic_ns()
+    after = wait_for(
+        lambda: next((h for h in health.snapshot() if h.t_send_ns > t_stop + 300_000_000), None),
+        10.0,
+        "a health 0.3 s after the stop",
+    )
+    assert after.lease_holder == "" and after.mode != MODE_REFLEX and not after.reflex, after
+    assert after.misses - before.misses < 20, (before.misses, after.misses)  # not a reflex's run
+    assert after.rejected.get("lease", 0) == before.rejected.get("lease", 0), after.rejected
+    assert emu.stop() == 0
+
+
 def _policies(pid: int) -> dict[int, int]:
     out = {}
     for tid in os.listdir(f"/proc/{pid}/task"):
@@ -207,9 +231,9 @@ def _policies(pid: int) -> dict[int, int]:
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
 def test_real_time_loop_processes_have_every_thread_fifo(spawn, hub, zsession) -> None:
     """With --rt, every thread of the emulator and the controller, Zenoh's included and those
-    started after the loop began, runs SCHED_FIFO; without it (the default) they all run at
+    started after the loop began, runs SCHED_FIFO (the default); with --no-rt they all run at
     normal priority."""
-    _states, commands, _health, _subs = _observe(zsession)
+    states, commands, _health, _subs = _observe(zsession)
     emu = spawn("emulator", "emulator", "--model", "fr3", "--hub", hub, "--rt")
     ctl = spawn("controller", "controller", "--robot", "fr3", "--hub", hub, "--rt")
     wait_for(lambda: len(commands.snapshot()) > 500, 30.0, "500 commands")
@@ -222,6 +246,8 @@ def test_real_time_loop_processes_have_every_thread_fifo(spawn, hub, zsession) -
         assert set(pol.values()) == {os.SCHED_FIFO}, (proc.name, pol)
     emu.stop()
     ctl.stop()
-    emu2 = spawn("emulator-nort", "emulator", "--model", "fr3", "--hub", hub)
+    emu2 = spawn("emulator-nort", "emulator", "--model", "fr3", "--hub", hub, "--no-rt")
     emu2.wait_output("emulator fr3", 30.0)
+    n = len(states.snapshot())
+    wait_for(lambda: len(states.snapshot()) > n + 200, 30.0, "the --no-rt emulator's loop")
     assert set(_policies(emu2.popen.pid).values()) == {os.SCHED_OTHER}
