@@ -205,7 +205,9 @@ def test_stopping_the_controller_in_motion_trips_no_reflex(spawn, hub, zsession)
     emu = spawn("emulator", "emulator", "--model", "fr3", "--hub", hub, "--cpus", "1")
     ctl = spawn("controller", "controller", "--robot", "fr3", "--hub", hub, "--cpus", "0")
     wait_for(lambda: len(commands.snapshot()) > 1500, 30.0, "1500 commands")
-    before = wait_for(lambda: (h := health.last()) is not None and h.lease_holder and h, 5.0, "the lease held")
+    before = wait_for(
+        lambda: (h := health.last()) is not None and h.lease_holder and h, 5.0, "the lease held"
+    )
     assert not before.reflex, before  # the run itself (a loaded machine may miss, not 20 in a row)
     assert ctl.stop() == 0
     t_stop = time.monotonic_ns()
