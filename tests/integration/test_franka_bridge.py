@@ -322,8 +322,10 @@ def test_state_is_what_libfranka_reads_and_bad_commands_never_reach_it(
     robot = pylibfranka.Robot(franky_sim.ip, pylibfranka.RealtimeConfig.kIgnore)
     direct = robot.read_once()
     assert direct.robot_mode == pylibfranka.RobotMode.Idle
-    np.testing.assert_allclose(direct.q, rows["q"][-1], atol=2e-3)
-    np.testing.assert_allclose(direct.O_T_EE, rows["O_T_EE"][-1], atol=2e-3)
+    # (joint 7, light and last driven at its 12 Nm limit, coasts a little between the bridge's
+    # last state and franky-sim holding it: 2.0 mrad seen on a loaded machine)
+    np.testing.assert_allclose(direct.q, rows["q"][-1], atol=5e-3)
+    np.testing.assert_allclose(direct.O_T_EE, rows["O_T_EE"][-1], atol=5e-3)
     del robot
 
 
@@ -421,8 +423,12 @@ def test_rabic_tracks_scenario_d_then_holds_damps_stops_and_resumes_without_a_ju
 
     # 3. Resumed without a torque jump: the restarted controller begins at the robot's state, so
     # its commands need no clipping (the bridge's rate limiter had nothing to do) ...
+    # (a command after missed cycles may rightly be clipped: the law moved on meanwhile, the
+    # bridge held the last torque; so only answers that follow an answered cycle count)
     resumed = np.arange(starts[1], starts[1] + 300)
-    answered = resumed[(outcome[resumed] == OUTCOME_HIT) | (resumed == starts[1])]
+    after_answer = (outcome[resumed - 1] == OUTCOME_HIT) | (resumed - 1 == starts[1])
+    in_turn = (outcome[resumed] == OUTCOME_HIT) & after_answer
+    answered = resumed[in_turn | (resumed == starts[1])]
     assert answered.size > 100
     np.testing.assert_array_equal(rows["sent"][answered], rows["cmd"][answered])
     assert (np.abs(rows["cmd"][starts[1]]) <= STEP_MAX_Nm).all()
