@@ -391,32 +391,34 @@ class ControllerNode:
         s = self.session
         self._encoder = CommandEncoder(cfg.controller_id, meta.dof)
         self._tele_every = max(1, round(1.0 / (meta.period_s * min(cfg.telemetry_hz, 50.0))))
-        self._cmd_pub = s.declare_publisher(
-            self.keys.command,
-            express=True,
-            congestion_control=zenoh.CongestionControl.DROP,
-            priority=zenoh.Priority.REAL_TIME,
-        )
-        self._tele_pub = s.declare_publisher(self.keys.telemetry)
-        ctl = s.declare_queryable(self.keys.control, self._on_control)
-        # indirect=False: run the step on Zenoh's network thread, no hand-off to another thread
-        sub = s.declare_subscriber(self.keys.state, zenoh.handlers.Callback(self._on_state, indirect=False))
-        try:
-            with RealtimeScope(cfg.rt, "controller", log):
-                try:
-                    self._watch()
-                finally:
-                    self._end_motion()
-        finally:
-            self._end_motion()  # if the scope itself failed
-            sub.undeclare()
-            with self._step_lock:  # let a running step finish before the publishers go
-                ctl.undeclare()
-                pubs = (self._tele_pub, self._cmd_pub)
-                self._tele_pub = None
-                self._cmd_pub = None
-                for p in pubs:
-                    p.undeclare()
+        # real time first, then the state subscription: entering the scope locks memory,
+        # which stalls every thread for up to ~100 ms here (mlockall faults the heap in);
+        # after the first command the robot counts misses, so that stall must come before it
+        with RealtimeScope(cfg.rt, "controller", log):
+            self._cmd_pub = s.declare_publisher(
+                self.keys.command,
+                express=True,
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.REAL_TIME,
+            )
+            self._tele_pub = s.declare_publisher(self.keys.telemetry)
+            ctl = s.declare_queryable(self.keys.control, self._on_control)
+            # indirect=False: the step runs on Zenoh's network thread, no hand-off to another
+            sub = s.declare_subscriber(
+                self.keys.state, zenoh.handlers.Callback(self._on_state, indirect=False)
+            )
+            try:
+                self._watch()
+            finally:
+                self._end_motion()
+                sub.undeclare()
+                with self._step_lock:  # let a running step finish before the publishers go
+                    ctl.undeclare()
+                    pubs = (self._tele_pub, self._cmd_pub)
+                    self._tele_pub = None
+                    self._cmd_pub = None
+                    for p in pubs:
+                        p.undeclare()
         if self._lost is not None:
             raise self._lost
         return self.states
@@ -424,11 +426,12 @@ class ControllerNode:
     def _end_motion(self) -> None:
         """Give the lease back while states are still answered, then answer no more.
 
-        Called inside the real-time scope: leaving it takes the threads out of SCHED_FIFO,
-        unlocks memory and stops the idle pollers, and on a loaded machine that took ~10-20
-        ms in which the answers came late or were dropped by the transport (the robot
-        counted a 20-miss reflex at every stop; a recorder missed the last ~8 commands).
-        After the release the robot is idle and counts nothing; a command in flight meanwhile
+        Called inside the real-time scope, before leaving it: leaving it takes the threads
+        out of SCHED_FIFO, unlocks memory and stops the idle pollers, and on a loaded machine
+        that took ~10-20 ms in which the answers came late or were dropped by the transport
+        (the robot counted a 20-miss reflex at every stop; a recorder missed the last ~8
+        commands). After the release the robot is idle and counts nothing; a command in
+        flight meanwhile
         is counted as stale (:data:`robot_runtime.lease.RELEASE_GRACE_NS`)."""
         self.release()
         self._halt.set()
