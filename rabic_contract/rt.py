@@ -34,6 +34,13 @@ work and blocks; one step above, the hand-off preempts it at once."""
 MCL_CURRENT = 1
 MCL_FUTURE = 2
 
+THREAD_STACK_BYTES = 1 << 20
+"""Stack of the Python threads a real-time scope starts (and of later ones, until it ends).
+With memory locked (``MCL_FUTURE``) every new thread's stack is populated and locked in
+full, and glibc keeps it after the thread ends: at the default 8 MiB (``ulimit -s``) the
+controller's one re-claim thread after a reflex added 8.7 MB of RSS in a 30-minute soak.
+1 MiB is far more than a Python thread here needs (Python-to-Python calls use no C stack)."""
+
 
 def lock_memory(*, quiet: bool = False) -> bool:
     """mlockall(MCL_CURRENT | MCL_FUTURE): no page faults in the loop later (``quiet``: no
@@ -214,7 +221,8 @@ class RealtimeScope:
 
     Entering lowers the timer slack and freezes the heap (:func:`freeze_heap`), always, and,
     if ``cfg.enabled``, pins the process, holds the 0 µs CPU latency request, puts every
-    thread in SCHED_FIFO and locks memory.
+    thread in SCHED_FIFO, gives new Python threads a :data:`THREAD_STACK_BYTES` stack and
+    locks memory.
     Threads started later (Zenoh starts some lazily, e.g. on the first query) are put in
     SCHED_FIFO too: a watcher thread re-scans ``/proc/self/task`` every ``rescan_s``. One
     line is logged: what was applied, or (a warning) what was refused and what that costs.
@@ -250,6 +258,7 @@ class RealtimeScope:
         self._watcher: threading.Thread | None = None
         self._done: dict[int, tuple[int, int]] = {}  # tid -> (old policy, old priority)
         self._old_affinity: set[int] | None = None
+        self._old_stack: int | None = None
         self.threads = 0
         self.locked = False
         self.refused: list[str] = []
@@ -285,6 +294,7 @@ class RealtimeScope:
             self.refused.append("the 0 µs CPU latency request (/dev/cpu_dma_latency)")
         if cfg.idle_poll and cfg.cpus and cpus_halt_when_idle():
             self._poller = IdlePoller(cfg.cpus)  # before SCHED_FIFO: the pollers are forked normal
+        self._old_stack = threading.stack_size(THREAD_STACK_BYTES)  # before the watcher starts
         if self._fifo_new_threads() == 0 and not self._done:
             self.refused.append("SCHED_FIFO (needs root or CAP_SYS_NICE)")
         else:
@@ -345,6 +355,9 @@ class RealtimeScope:
             with contextlib.suppress(OSError):  # the thread may have ended
                 os.sched_setscheduler(tid, policy, os.sched_param(priority))
         self._done.clear()
+        if self._old_stack is not None:
+            threading.stack_size(self._old_stack)
+            self._old_stack = None
         if self._old_affinity is not None:
             pin_process(self._old_affinity, quiet=True)
             self._old_affinity = None

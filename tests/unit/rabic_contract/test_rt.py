@@ -152,3 +152,33 @@ def test_loop_thread_runs_above_the_others_and_idle_cpus_are_polled_where_they_w
     else:
         assert (polling, n) == ("False", "0"), out.stdout
     assert lines["AFTER"] == ["[]"], out.stdout
+
+
+THREAD_COST = r"""
+import re, threading, time
+from rabic_contract.rt import RealtimeConfig, RealtimeScope
+
+def rss_mb():
+    return int(re.search(r"VmRSS:\s+(\d+)", open("/proc/self/status").read()).group(1)) / 1024
+
+def thread_cost():
+    r0 = rss_mb()
+    t = threading.Thread(target=time.sleep, args=(0.05,)); t.start(); t.join()
+    return rss_mb() - r0
+
+with RealtimeScope(RealtimeConfig(enabled=True), "test loop") as rt:
+    print(rt.locked, round(thread_cost(), 1))
+print(threading.stack_size())
+"""
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
+def test_a_thread_started_with_memory_locked_costs_its_small_stack_not_8_mib() -> None:
+    """With memory locked every new thread's stack is resident for good: a scope gives new
+    threads a small stack (the controller's re-claim thread cost 8.7 MB in a soak) and puts
+    the default back when it ends."""
+    out = _python(THREAD_COST)
+    locked, cost_mb, after = out.stdout.split()
+    assert locked == "True", out.stdout + out.stderr
+    assert float(cost_mb) < 3.0, out.stdout  # 1 MiB stack (+ the thread's own allocations); 8 before
+    assert after == "0", out.stdout  # the interpreter's default again
