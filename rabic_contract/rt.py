@@ -389,9 +389,15 @@ def _thread_ids() -> list[int]:
 
 def add_rt_switch(parser: argparse.ArgumentParser, help_text: str) -> None:
     """``--no-rt`` (``--rt``, the default, is accepted too) for a command that starts loop
-    processes and chooses their CPUs itself (`rabic up`, the loop benchmarks)."""
+    processes and chooses their CPUs itself (`rabic up`, the loop benchmarks); ``help_text``
+    says what the default does."""
     parser.add_argument("--rt", dest="rt", action="store_true", help=argparse.SUPPRESS)
-    parser.add_argument("--no-rt", dest="rt", action="store_false", help=help_text)
+    parser.add_argument(
+        "--no-rt",
+        dest="rt",
+        action="store_false",
+        help=f"normal scheduling (the default: {help_text}, where permitted)",
+    )
     parser.set_defaults(rt=True)
 
 
