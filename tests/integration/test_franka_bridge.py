@@ -432,10 +432,13 @@ def test_rabic_tracks_scenario_d_then_holds_damps_stops_and_resumes_without_a_ju
     assert answered.size > 100
     np.testing.assert_array_equal(rows["sent"][answered], rows["cmd"][answered])
     assert (np.abs(rows["cmd"][starts[1]]) <= STEP_MAX_Nm).all()
-    # ... the measured joint torque (gravity included) moves by less than it does while tracking ...
+    # ... the measured joint torque (gravity included) moves by no more than the controller's
+    # own start ramp (1 Nm per cycle from zero: resumed at rest on a moving reference, the law
+    # asks for up to ~3 Nm at once) plus what it moves while tracking ...
     dtau = np.abs(np.diff(rows["tau_J"], axis=0))
     around = np.arange(starts[1] - 20, starts[1] + 300)
-    assert dtau[around].max() <= max(0.5, 2.0 * dtau[run1[1000:]].max()), dtau[around].max(axis=0)
+    bound_dtau = STEP_MAX_Nm + 2.0 * dtau[run1[1000:]].max()
+    assert dtau[around].max() <= bound_dtau, (dtau[around].max(axis=0), bound_dtau)
     assert phase[finishes[1]] == PHASE_CODES[Phase.DONE]  # the Ctrl-C stop
     # ... and it tracks again: joint 1 gets back within the bound.
     run2 = np.arange(starts[1], finishes[1])
