@@ -19,8 +19,13 @@ import os
 import signal
 import sys
 import threading
+import time
+from typing import TYPE_CHECKING
 
 from rabic_contract.errors import RabicError
+
+if TYPE_CHECKING:
+    from playwright.sync_api import Page
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = (
@@ -60,6 +65,24 @@ def require_chromium() -> str:
     return CHROMIUM
 
 
+PUMP_MS = 1000
+"""While the page stays open, Playwright's connection is served this often [ms]."""
+
+
+def _keep_open(page: Page, stop: threading.Event, seconds: float | None) -> None:
+    """Until ``stop`` or ``seconds``, in Playwright's own waits: they dispatch what the
+    browser sends meanwhile. Blocked outside Playwright (``stop.wait()``), the sync API
+    serves nothing, the browser's events pile up in its driver for the whole run, and at
+    the end the page's check and screenshot wait behind them: after a 30-minute soak neither
+    came within the 60 s the soak gives the browser to stop."""
+    deadline = None if seconds is None else time.monotonic() + seconds
+    while not stop.is_set():
+        left_ms = PUMP_MS if deadline is None else min(PUMP_MS, (deadline - time.monotonic()) * 1e3)
+        if left_ms <= 0:
+            return
+        page.wait_for_timeout(left_ms)
+
+
 def browse(url: str, seconds: float | None, screenshot: str | None = None) -> int:
     """Open ``url`` in headless chromium and keep it open (until SIGTERM or ``seconds``).
 
@@ -80,7 +103,7 @@ def browse(url: str, seconds: float | None, screenshot: str | None = None) -> in
             page.goto(url)
             page.wait_for_function(LIVE_JS, timeout=120_000, polling=250)
             print(READY_LINE, flush=True)
-            stop.wait(seconds)
+            _keep_open(page, stop, seconds)
             if screenshot:
                 live = bool(page.evaluate(LIVE_JS))
                 print(END_LIVE_LINE if live else END_DEAD_LINE, flush=True)
