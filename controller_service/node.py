@@ -431,8 +431,7 @@ class ControllerNode:
         that took ~10-20 ms in which the answers came late or were dropped by the transport
         (the robot counted a 20-miss reflex at every stop; a recorder missed the last ~8
         commands). After the release the robot is idle and counts nothing; a command in
-        flight meanwhile
-        is counted as stale (:data:`robot_runtime.lease.RELEASE_GRACE_NS`)."""
+        flight meanwhile is counted as stale (:data:`robot_runtime.lease.RELEASE_GRACE_NS`)."""
         self.release()
         self._halt.set()
 
