@@ -63,9 +63,18 @@ def rabic_argv(*args: str) -> list[str]:
 
 def free_port() -> int:
     """A free TCP port on loopback (for a private hub or a server of a test or benchmark)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    return free_ports(1)[0]
+
+
+def free_ports(n: int) -> list[int]:
+    """``n`` distinct free TCP ports on loopback. Each is held until all are chosen:
+    :func:`free_port` called ``n`` times may return the same port twice (a port is free
+    again once its probe socket closes)."""
+    with contextlib.ExitStack() as stack:
+        socks = [stack.enter_context(socket.socket()) for _ in range(n)]
+        for s in socks:
+            s.bind(("127.0.0.1", 0))
+        return [int(s.getsockname()[1]) for s in socks]
 
 
 class ChildError(RabicError, RuntimeError):

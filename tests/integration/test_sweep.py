@@ -24,7 +24,7 @@ from typing import Any
 import psutil
 import pytest
 
-from rabic_contract.proc import Child, free_port, rabic_argv
+from rabic_contract.proc import Child, free_ports, rabic_argv
 from tests.integration.conftest import wait_for
 
 pytestmark = pytest.mark.integration
@@ -138,7 +138,8 @@ def ray_cluster(tmp_path_factory: pytest.TempPathFactory, ray_env: dict[str, str
     pytest.importorskip("ray", reason="ray is in the test extra (pip install -e '.[test]')")
     ray_cli = shutil.which("ray", path=str(Path(sys.executable).parent)) or shutil.which("ray")
     assert ray_cli, "the ray command is not installed"
-    gcs_port = free_port()
+    # every component's port at once: one by one, two of them once got the same port
+    gcs_port, dash, node, objects, agent, agent_grpc, env_agent, metrics = free_ports(8)
     temp_dir = Path("/tmp") / f"rabic-ray-{os.getpid()}"  # short: Ray's socket paths have a length limit
     log = tmp_path_factory.mktemp("ray") / "ray-head.log"
     # workers run this checkout whether or not it is installed
@@ -148,10 +149,10 @@ def ray_cluster(tmp_path_factory: pytest.TempPathFactory, ray_env: dict[str, str
     argv = [
         ray_cli, "start", "--head", "--block", "--node-ip-address", "127.0.0.1",
         "--port", str(gcs_port), "--num-cpus", "2", "--include-dashboard=false",
-        "--dashboard-port", str(free_port()),
-        "--node-manager-port", str(free_port()), "--object-manager-port", str(free_port()),
-        "--dashboard-agent-listen-port", str(free_port()), "--dashboard-agent-grpc-port", str(free_port()),
-        "--runtime-env-agent-port", str(free_port()), "--metrics-export-port", str(free_port()),
+        "--dashboard-port", str(dash),
+        "--node-manager-port", str(node), "--object-manager-port", str(objects),
+        "--dashboard-agent-listen-port", str(agent), "--dashboard-agent-grpc-port", str(agent_grpc),
+        "--runtime-env-agent-port", str(env_agent), "--metrics-export-port", str(metrics),
         "--disable-usage-stats", "--temp-dir", str(temp_dir),
     ]  # fmt: skip
     head = Child("ray-head", argv, log, env={**ray_env, "PYTHONPATH": pythonpath}).start()
