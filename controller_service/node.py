@@ -42,7 +42,7 @@ from rabic_contract.messages import (
 )
 from rabic_contract.ratelog import RateLimitedLog
 from rabic_contract.robot import MODE_ESTOP, MODE_MOVE, MODE_REFLEX, RobotMeta, RobotState
-from rabic_contract.rt import RealtimeConfig, RealtimeScope, freeze_heap
+from rabic_contract.rt import RealtimeConfig, RealtimeScope
 
 log = logging.getLogger("rabic.controller")
 
@@ -185,8 +185,7 @@ class ControllerNode:
                 )
         self.controllers = dict(controllers)
         self.active = active
-        self._warm_up()
-        freeze_heap()  # before the first state: no collection of the start-up heap in a step
+        self._warm_up()  # run() freezes the heap afterwards, as it enters its real-time scope
 
     def _warm_up(self, steps: int = 300) -> None:
         """Run each controller on a synthetic state so the first real ticks are not slow
