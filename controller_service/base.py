@@ -11,6 +11,7 @@ from controller_service.params import ControllerParams, PDParams, RabicParams
 from controller_service.pd import PDController
 from controller_service.rabic import RabicController
 from controller_service.trajectories import SineTrajectory
+from rabic_contract.limits import TorqueLimiter
 
 FloatArray = NDArray[np.float64]
 
@@ -23,6 +24,7 @@ class Controller(Protocol):
     tau: FloatArray
     e: FloatArray
     trajectory: SineTrajectory
+    limiter: TorqueLimiter
 
     @property
     def params_name(self) -> str:

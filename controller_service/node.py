@@ -4,8 +4,9 @@ Reads the robot's ``meta`` first (refusing a dof or schema mismatch), claims the
 lease, then for every ``state`` computes the controller and publishes the ``command``
 carrying the state's seq, plus ``telemetry`` decimated to <= 50 Hz. A robot silent for
 more than 50 ms is reported stale; on its return the controller restarts on the moving
-robot (integrators and estimates reset, reference aligned, rate limiter from the torque
-the robot applies), so there is no torque jump.
+robot (integrators and estimates reset, reference aligned), so there is no torque jump.
+Every command's rate limit runs from the torque the state says the robot applies (its
+``tau_cmd``), as the robot's own limit does: a command the robot would clip is never sent.
 """
 
 from __future__ import annotations
@@ -279,6 +280,10 @@ class ControllerNode:
             self._last_rx_ns = now
             self._last_time = st.time_s
             self._last_mode = st.mode
+            # the rate limit runs from the torque the robot applies (libfranka's rule: from
+            # the last tau_J_d), not from our last command: after a missed cycle the robot
+            # held an older torque, and a robot that starts a motion starts from zero
+            ctrl.limiter.set_last(st.tau_cmd_Nm)
             tau = ctrl.compute(st.time_s, st.q_rad, st.dq_rad_per_s, st.tau_ext_Nm)
             if not self._publish_command(tau, msg.seq):
                 return

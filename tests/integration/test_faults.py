@@ -251,7 +251,9 @@ def test_controller_frozen_100ms(spawn: Spawn, hub: str, zsession: zenoh.Session
     assert h.misses - before.misses >= 20 and h.reflex_reason == REFLEX_COMMUNICATION
     assert h.consecutive_misses == 20
     # the backlog the controller answers after SIGCONT arrives in the safe stop: not counted;
-    # meanwhile the controller computes on the stopped arm and its integral winds up
+    # meanwhile the controller computes on the stopped arm and ξ1 grows with the error (its
+    # rate limit runs from the brake torque the robot applies, so anti-windup holds ∫e on the
+    # clipped joints; e alone still grows as θr moves on)
     t_reflex = time.monotonic_ns()
     # the reflex, observed for 1.2 s: long enough for μ∫e to wind up well past the restart's
     # ξ1 wherever on the joint-1 sweep the freeze lands (0.6 s gave 0.15 rad near its turn)
@@ -270,7 +272,7 @@ def test_controller_frozen_100ms(spawn: Spawn, hub: str, zsession: zenoh.Session
     assert ctl.output().count("restarting rabic") > restarts, "the controller restarts after the safe stop"
     step = _restart_step(obs, seq_recover)
     assert step <= RATE_NM_PER_TICK + 1e-9, f"torque step {step:.3f} Nm"
-    fresh = _xi1_max(obs, t1, t1 + 300_000_000)
+    fresh = _xi1_max(obs, t1, t1 + 40_000_000)  # ξ1 restarts at 0 (offset −e(t0), ∫e cleared)
     assert fresh < 0.5 * wound, f"ξ1 {fresh:.4f} rad after the restart vs {wound:.4f} wound up in the reflex"
     print(
         f"\nSIGSTOP controller 100 ms: reflex after {h.consecutive_misses} consecutive misses, "

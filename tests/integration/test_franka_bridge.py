@@ -421,16 +421,14 @@ def test_rabic_tracks_scenario_d_then_holds_damps_stops_and_resumes_without_a_ju
     assert n_halted > 100 and (phase[between[n_halted:]] == PHASE_CODES[Phase.IDLE]).all()
     assert (rows["robot_mode"][between[5:]] == int(pylibfranka.RobotMode.Idle)).all()  # motion over
 
-    # 3. Resumed without a torque jump: the restarted controller begins at the robot's state, so
-    # its commands need no clipping (the bridge's rate limiter had nothing to do) ...
-    # (a command after missed cycles may rightly be clipped: the law moved on meanwhile, the
-    # bridge held the last torque; so only answers that follow an answered cycle count)
-    resumed = np.arange(starts[1], starts[1] + 300)
-    after_answer = (outcome[resumed - 1] == OUTCOME_HIT) | (resumed - 1 == starts[1])
-    in_turn = (outcome[resumed] == OUTCOME_HIT) & after_answer
-    answered = resumed[in_turn | (resumed == starts[1])]
-    assert answered.size > 100
-    np.testing.assert_array_equal(rows["sent"][answered], rows["cmd"][answered])
+    # 3. Resumed without a torque jump: the restarted controller begins at the robot's state, and
+    # every command's rate limit runs from the torque the robot applies (its tau_J_d: zero when
+    # a motion starts, the held torque after missed cycles), so no answer needs clipping (the
+    # bridge's rate limiter had nothing to do), in either motion ...
+    for run in (run1, np.arange(starts[1], finishes[1])):
+        answered = run[(outcome[run] == OUTCOME_HIT) | (run == run[0])]
+        assert answered.size > 100
+        np.testing.assert_array_equal(rows["sent"][answered], rows["cmd"][answered])
     assert (np.abs(rows["cmd"][starts[1]]) <= STEP_MAX_Nm).all()
     # ... the measured joint torque (gravity included) moves by no more than the controller's
     # own start ramp (1 Nm per cycle from zero: resumed at rest on a moving reference, the law

@@ -72,6 +72,11 @@ def test_states_and_commands_flow_with_matching_seqs(spawn, hub, zsession) -> No
     # each command answers a state the controller saw; seqs increase
     seqs = [c.state_seq for c in cmds]
     assert all(b > a for a, b in itertools.pairwise(seqs))
+    # each command's rate limit runs from the torque applied in the state it answers (1000
+    # Nm/s = 1 Nm per 1 ms), so the robot never has to clip one
+    steps = [np.max(np.abs(c.tau_Nm - st[c.state_seq].state.tau_cmd_Nm)) for c in answered]
+    assert max(steps) <= 1.0 + 1e-9, f"command {max(steps):.3f} Nm from the applied torque"
+    assert not any(m.state.torque_limited for m in st.values() if m.state.mode == MODE_MOVE)
     # the robot counts the cycles and its success rate stays high in steady state
     h = wait_for(
         lambda: health.last() if health.last() and health.last().cycles > 1000 else None, 10.0, "health"
@@ -133,16 +138,9 @@ def test_restart_on_moving_robot_has_no_torque_jump(spawn, hub, zsession) -> Non
     cmds = [c for c in commands.snapshot() if c.state_seq in by_seq]
     speeds = [np.max(np.abs(by_seq[c.state_seq].dq_rad_per_s)) for c in cmds]
     assert max(speeds) > 0.05, "the robot was moving"
-    # no command steps by more than the rate limit (1000 Nm/s = 1 Nm per 1 ms): from the
-    # controller's previous command or, at a restart, from the torque the robot applied
-    cmds.sort(key=lambda c: c.state_seq)
-    jumps = [
-        min(
-            np.max(np.abs(c.tau_Nm - p.tau_Nm)),
-            np.max(np.abs(c.tau_Nm - by_seq[c.state_seq].tau_cmd_Nm)),
-        )
-        for p, c in itertools.pairwise(cmds)
-    ]
+    # no command steps by more than the rate limit (1000 Nm/s = 1 Nm per 1 ms) from the
+    # torque the robot applied in the state it answers, at the restart as anywhere else
+    jumps = [np.max(np.abs(c.tau_Nm - by_seq[c.state_seq].tau_cmd_Nm)) for c in cmds]
     assert max(jumps) <= 1.0 + 1e-9, f"torque jump {max(jumps):.3f} Nm"
 
 
