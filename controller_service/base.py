@@ -68,6 +68,15 @@ class Controller(Protocol):
         ...
 
 
+def warm_up(ctrl: Controller, steps: int = 300) -> None:
+    """Run ``ctrl`` on a synthetic state at rest so its first real ticks are not slow (first
+    numpy calls, page faults); reset it on the first real state afterwards."""
+    q = np.zeros(ctrl.dof)
+    ctrl.reset(0.0, q, q, q)
+    for k in range(steps):
+        ctrl.compute(k * 1e-3, q, q, q)
+
+
 def make_controller(params: ControllerParams, trajectory: SineTrajectory, dt_s: float) -> Controller:
     """Build the controller the parameters describe."""
     if isinstance(params, RabicParams):

@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from controller_service.base import Controller
+from controller_service.base import Controller, warm_up
+from controller_service.telemetry import telemetry_every, telemetry_of
 from rabic_contract.client import control_request, fetch_meta
 from rabic_contract.codec import (
     CommandEncoder,
@@ -58,17 +59,6 @@ class LeaseRefused(RabicError, PermissionError):
 
 class NotConnected(RabicError, RuntimeError):
     """A node method needs what an earlier step provides (``connect``, then ``use``)."""
-
-
-# telemetry field <- controller signal (Controller.signals()); absent signals are sent as None
-_TELEMETRY_OPTIONAL = {
-    "theta_r_rad": "theta_r",
-    "xi1": "xi1",
-    "xi2": "xi2",
-    "z": "z",
-    "phi_hat": "phi_hat",
-    "psi_hat": "psi_hat",
-}
 
 
 @dataclass(frozen=True, slots=True)
@@ -192,11 +182,7 @@ class ControllerNode:
         """Run each controller on a synthetic state so the first real ticks are not slow
         (first numpy calls, page faults); the first real state resets it anyway."""
         for ctrl in self.controllers.values():
-            n = ctrl.dof
-            q = np.zeros(n)
-            ctrl.reset(0.0, q, q, q)
-            for k in range(steps):
-                ctrl.compute(k * 1e-3, q, q, q)
+            warm_up(ctrl, steps)
 
     def claim(self) -> None:
         """Claim the robot's command lease.
@@ -394,7 +380,7 @@ class ControllerNode:
         self._dof = meta.dof
         s = self.session
         self._encoder = CommandEncoder(cfg.controller_id, meta.dof)
-        self._tele_every = max(1, round(1.0 / (meta.period_s * min(cfg.telemetry_hz, 50.0))))
+        self._tele_every = telemetry_every(meta.period_s, cfg.telemetry_hz)
         # real time first, then the state subscription: entering the scope locks memory,
         # which stalls every thread for up to ~100 ms here (mlockall faults the heap in);
         # after the first command the robot counts misses, so that stall must come before it
@@ -478,25 +464,7 @@ class ControllerNode:
             self._reclaim.set()
 
     def _telemetry(self, msg: StateMsg, ctrl: Controller) -> TelemetryMsg:
-        """Copies of the controller's signals at this state (50 Hz, so copies are fine)."""
+        """Copies of the controller's signals at this state."""
         self._telemetry_seq += 1
         st = msg.state
-        sig = ctrl.signals()
-
-        def copy(name: str) -> np.ndarray | None:
-            v = sig.get(name)
-            return None if v is None else np.array(v, dtype=np.float64)
-
-        return TelemetryMsg(
-            controller_id=self.cfg.controller_id,
-            seq=self._telemetry_seq,
-            t_send_ns=time.monotonic_ns(),
-            controller=ctrl.kind,
-            params_name=ctrl.params_name,
-            tick=st.tick,
-            time_s=st.time_s,
-            theta_d_rad=np.array(sig["theta_d"], dtype=np.float64),
-            e_rad=np.array(sig["e"], dtype=np.float64),
-            tau_Nm=np.array(sig["tau"], dtype=np.float64),
-            **{field_name: copy(signal) for field_name, signal in _TELEMETRY_OPTIONAL.items()},
-        )
+        return telemetry_of(ctrl, self.cfg.controller_id, self._telemetry_seq, st.tick, st.time_s)

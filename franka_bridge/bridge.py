@@ -95,6 +95,15 @@ class CommandSource(Protocol):
         deadline (monotonic [ns])."""
         ...
 
+    def after_write(self) -> None:
+        """Work of the cycle that must not delay its torque (e.g. telemetry): called once the
+        torque is written (or the cycle had none)."""
+        ...
+
+    def close(self) -> None:
+        """Let go of what it holds (called once, after the loop has ended)."""
+        ...
+
 
 class ZenohCommands:
     """Commands from the lease holder over Zenoh (the endpoint's command slot)."""
@@ -110,6 +119,12 @@ class ZenohCommands:
         """Wait on the endpoint's slot until the deadline."""
         del state
         return self.endpoint.wait_command(seq, deadline_ns)
+
+    def after_write(self) -> None:
+        """Nothing to do."""
+
+    def close(self) -> None:
+        """Nothing held: the endpoint closes itself."""
 
 
 class FrankaBridge:
@@ -257,6 +272,7 @@ class FrankaBridge:
         action = sup.cycle(time.monotonic_ns(), st.dq_rad_per_s, command)
         sent = self._act(action)
         t_write = time.monotonic_ns() if sent is not None else 0
+        self.commands.after_write()
         if self.record is not None:
             self.record.add(
                 robot.raw,

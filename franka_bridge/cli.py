@@ -29,8 +29,9 @@ def _csv(values: tuple[float, ...]) -> str:
     return ",".join(f"{v:g}" for v in values)
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The ``bridge`` subcommands (``franka``)."""
+def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The ``bridge`` subcommands (``franka``); returns the ``franka`` parser (the roof adds
+    its in-process controller options there)."""
     sub = parser.add_subparsers(dest="bridge_cmd", required=True)
     p = sub.add_parser(
         "franka",
@@ -93,6 +94,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_rt_arguments(p)
     p.add_argument("--verbose", action="store_true")
     add_zenoh_arguments(p, hub=True)
+    return p
 
 
 def config_from_args(ns: argparse.Namespace) -> BridgeConfig:

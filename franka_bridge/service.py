@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 
-from franka_bridge.bridge import FrankaBridge
+import zenoh
+
+from franka_bridge.bridge import CommandSource, FrankaBridge
 from franka_bridge.config import BridgeConfig
 from franka_bridge.franka_backend import FrankaRobot
 from franka_bridge.record import CycleRecord
@@ -15,9 +18,18 @@ from robot_runtime.lease import CommandLease
 
 log = logging.getLogger("rabic.bridge")
 
+CommandsFactory = Callable[[zenoh.Session, RobotEndpoint], CommandSource]
+"""Builds the bridge's command source on its open session and endpoint (the endpoint's
+lease, meta and keys are there to use)."""
 
-def run(cfg: BridgeConfig) -> int:
+
+def run(cfg: BridgeConfig, commands: CommandsFactory | None = None) -> int:
     """Serve the robot until a signal; returns the exit code (0: clean stop).
+
+    Args:
+        cfg: the bridge's settings.
+        commands: where the torques come from (default: the lease holder over Zenoh; the
+            `rabic bridge franka --controller` option passes a controller computed in the loop).
 
     Raises:
         FrankaMissing: pylibfranka is not installed.
@@ -31,12 +43,13 @@ def run(cfg: BridgeConfig) -> int:
     try:
         with open_session(cfg.zenoh) as session:
             endpoint = RobotEndpoint(session, robot.meta, CommandLease())
-            bridge = FrankaBridge(robot, endpoint, cfg, record=record)
+            source = commands(session, endpoint) if commands is not None else None
+            bridge = FrankaBridge(robot, endpoint, cfg, commands=source, record=record)
             zc = cfg.zenoh
             listen = zc.config_file or ", ".join(zc.default_listen())
             log.info(
                 "bridge ready: FR3 at %s (%s, RealtimeConfig.%s) as robot %r, scene %r, zenoh %s; "
-                "deadline %.0f µs, miss limit %d, tau_ext from %s",
+                "deadline %.0f µs, miss limit %d, tau_ext from %s; commands %s",
                 cfg.robot_ip,
                 robot.meta.model,
                 robot.realtime,
@@ -46,12 +59,16 @@ def run(cfg: BridgeConfig) -> int:
                 cfg.deadline_us,
                 cfg.miss_limit,
                 cfg.tau_ext_source,
+                "from the lease holder over Zenoh"
+                if source is None
+                else f"computed in the loop ({source.driver()})",
             )
             try:
                 run_until_signal(bridge.run, bridge.stop, name="franka-bridge")
             finally:
                 health = endpoint.health(robot.state.tick, bridge.mode)
                 endpoint.publish_health(health)
+                bridge.commands.close()
                 endpoint.close()
             log.info(
                 "bridge stopped: %d cycles, %d misses, %d stale, %d rejected %s, max consecutive "

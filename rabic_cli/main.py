@@ -26,7 +26,11 @@ COMMANDS = (
     ("up", "rabic_cli.up_cmd", "emulator + controller (+ dashboard) as separate processes"),
     ("dashboard", "dashboard.cli", "the viser web dashboard (its own process)"),
     ("foxglove", "rabic_foxglove.cli", "serve every robot live to Foxglove (WebSocket, foxglove-sdk)"),
-    ("bridge", "franka_bridge.cli", "bridges to real robots (bridge franka --robot-ip HOST)"),
+    (
+        "bridge",
+        "rabic_cli.bridge_cmd",
+        "real robots (bridge franka --robot-ip HOST [--controller rabic])",
+    ),
     ("record", "rabic_cli.record_cmd", "record every message of a robot to an MCAP file"),
     ("replay", "rabic_cli.replay_cmd", "re-publish an MCAP recording at its pace (or faster)"),
     ("router", "rabic_cli.router_cmd", "a Zenoh router for multi-host set-ups"),

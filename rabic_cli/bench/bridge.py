@@ -1,14 +1,15 @@
-"""`rabic bench bridge`: the FR3 bridge + Zenoh + a controller process vs the same controller
-computed inside the bridge process.
+"""`rabic bench bridge`: the FR3 bridge with a controller process over Zenoh vs the same
+controller computed inside the bridge's loop.
 
 ``rabic bench bridge [--seconds 20] [--json FILE]`` starts franky-sim on a free
-loopback address and runs, in the same run and on the same simulator:
+loopback address and runs, in the same run and each on a fresh simulator:
 
 1. ``zenoh``: ``rabic bridge franka`` and ``rabic controller --scenario D`` as separate
-   processes, talking over Zenoh (the deployment path);
-2. ``inproc``: the bridge loop in this process with the same RABIC controller (the paper's
-   FR3 gains, Scenario D trajectory) computed inside the loop - no Zenoh in the command
-   path (states are still published, so the bridge's own work is the same).
+   processes, talking over Zenoh (the deployment path for a controller process);
+2. ``inloop``: ``rabic bridge franka --controller rabic --scenario D``: the same RABIC
+   controller (the paper's FR3 gains, Scenario D trajectory) computed inside the bridge's
+   loop - no Zenoh in the command path (states, health and telemetry are still
+   published, so the bridge's own work is the same).
 
 Figures per run, from the bridge's cycle record: round trip = state read from libfranka
 → command ready (µs percentiles, in-time commands; the part spent converting and
@@ -16,8 +17,7 @@ publishing the state is given apart), the bridge's deadline success rate (comman
 cycles in motion), misses, the longest run of misses, robot cycles lost (the robot's
 clock advanced more than 1 ms between two reads), libfranka's
 ``control_command_success_rate`` (franky-sim reports a constant 1.0), and the tracking
-error to θd. This module wires a controller to a robot in one process, so it is roof code
-(like the scenario runner): the bridge itself never imports the controller.
+error to θd.
 """
 
 from __future__ import annotations
@@ -26,7 +26,6 @@ import argparse
 import os
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -34,52 +33,11 @@ from typing import Any
 import numpy as np
 
 from controller_service.trajectories import paper_fr3_trajectory
-from franka_bridge.config import TAU_EXT_ZERO, BridgeConfig
-from franka_bridge.record import ACTION_CODES, OUTCOME_HIT, OUTCOME_MISS, PHASE_CODES, CycleRecord
+from franka_bridge.record import ACTION_CODES, OUTCOME_HIT, OUTCOME_MISS, PHASE_CODES
 from franka_bridge.supervisor import Action, Phase
 from rabic_cli.bench.results import write_json
 from rabic_contract.clock import summarize_us
 from rabic_contract.proc import Child, free_port, rabic_argv
-from rabic_contract.robot import RobotState
-from rabic_contract.zenoh_config import ZenohOptions
-
-FloatArray = np.ndarray
-
-
-class InprocCommands:
-    """The controller computed inside the bridge loop (the in-process command source).
-
-    A command computed after the deadline counts as a miss, as a late Zenoh command does.
-    """
-
-    def __init__(self, controller: Any, *, align_first: bool = False) -> None:
-        self.controller = controller
-        self.align_first = align_first
-        self._first = True
-        self._last_time = -1.0
-
-    def driver(self) -> str:
-        """Always driving."""
-        return "inproc"
-
-    def wait(self, seq: int, state: RobotState, deadline_ns: int) -> tuple[FloatArray, int] | None:
-        """Compute the torque for ``state``; None if it took past the deadline."""
-        del seq
-        ctrl = self.controller
-        st = state
-        if self._first or st.time_s < self._last_time:
-            ctrl.reset(
-                st.time_s,
-                st.q_rad,
-                st.dq_rad_per_s,
-                st.tau_cmd_Nm,
-                align_reference=self.align_first if self._first else True,
-            )
-            self._first = False
-        self._last_time = st.time_s
-        tau = ctrl.compute(st.time_s, st.q_rad, st.dq_rad_per_s, st.tau_ext_Nm)
-        now = time.monotonic_ns()
-        return (tau, now) if now <= deadline_ns else None
 
 
 def summarize(rows: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -129,80 +87,40 @@ def summarize(rows: dict[str, np.ndarray]) -> dict[str, Any]:
     }
 
 
-def run_zenoh(ip: str, seconds: float, workdir: Path, extra: list[str]) -> dict[str, Any]:
-    """Bridge and controller as processes over Zenoh for ``seconds`` of wall time."""
+def run_variant(ip: str, seconds: float, workdir: Path, extra: list[str], *, inloop: bool) -> dict[str, Any]:
+    """`rabic bridge franka` for ``seconds`` of wall time in motion: with ``rabic controller``
+    as a separate process over Zenoh, or (``inloop``) with ``--controller rabic``."""
+    name = "inloop" if inloop else "zenoh"
     hub = f"tcp/127.0.0.1:{free_port()}"
-    rec = workdir / "zenoh.npz"
-    bridge = Child(
-        "bridge",
-        rabic_argv("bridge", "franka", "--robot-ip", ip, "--scene", "franky-sim", "--tau-ext", "zero",
-                   "--hub", hub, "--record", str(rec), *extra),
-        workdir / "bridge.log",
-    ).start()  # fmt: skip
+    rec = workdir / f"{name}.npz"
+    argv = ["bridge", "franka", "--robot-ip", ip, "--scene", "franky-sim", "--tau-ext", "zero",
+            "--hub", hub, "--record", str(rec), *extra]  # fmt: skip
+    if inloop:
+        argv += ["--controller", "rabic", "--scenario", "D", "--scenario-start"]
+    bridge = Child(f"bridge-{name}", rabic_argv(*argv), workdir / f"bridge-{name}.log").start()
     ctl = None
     try:
         bridge.wait_for("bridge ready", 60)
-        ctl = Child(
-            "controller",
-            rabic_argv("controller", "--robot", "fr3", "--scenario", "D", "--scenario-start", "--hub", hub),
-            workdir / "controller.log",
-        ).start()
+        if not inloop:
+            ctl = Child(
+                "controller",
+                rabic_argv(
+                    "controller", "--robot", "fr3", "--scenario", "D", "--scenario-start", "--hub", hub
+                ),
+                workdir / "controller.log",
+            ).start()
         bridge.wait_for("torque control started", 60)
-        time.sleep(seconds)
+        time.sleep(seconds)  # the run itself
     finally:
         if ctl is not None:
             ctl.stop(20.0)  # releases the lease: the bridge damps and finishes the motion
             if bridge.alive():
                 bridge.wait_for(r"safe stop \(released\) done", 30)
-        bridge.stop(20.0)
+        bridge.stop(20.0)  # in the loop: the shutdown's safe stop damps and finishes it
     rows = dict(np.load(rec))
     out = summarize(rows)
     out["bridge_log_tail"] = bridge.output().strip().splitlines()[-1:]
     return out
-
-
-def run_inproc(ip: str, seconds: float, deadline_us: float, miss_limit: int) -> dict[str, Any]:
-    """The bridge loop in this process with the RABIC controller computed inside it."""
-    from franka_bridge.bridge import FrankaBridge
-    from franka_bridge.franka_backend import FrankaRobot
-    from rabic_contract.proc import run_until_signal
-    from rabic_contract.zenoh_config import open_session
-    from rabic_scenarios.catalog import scenario_for
-    from rabic_scenarios.factories import build_controllers
-    from robot_runtime.endpoint import RobotEndpoint
-    from robot_runtime.lease import CommandLease
-
-    hub = f"tcp/127.0.0.1:{free_port()}"
-    cfg = BridgeConfig(
-        robot_ip=ip,
-        scene="franky-sim",
-        tau_ext_source=TAU_EXT_ZERO,
-        deadline_us=deadline_us,
-        miss_limit=miss_limit,
-        zenoh=ZenohOptions(hub=True, hub_endpoint=hub),
-    )
-    robot = FrankaRobot(cfg)
-    scenario = scenario_for("fr3", "D")
-    ctrl = build_controllers("fr3", scenario.trajectory(), robot.meta.period_s, None, "rabic")["rabic"]
-    record = CycleRecord(int(seconds * 1000 * 1.5) + 5000, robot.meta.dof)
-    try:
-        with open_session(cfg.zenoh) as session:
-            ep = RobotEndpoint(session, robot.meta, CommandLease())
-            bridge = FrankaBridge(robot, ep, cfg, commands=InprocCommands(ctrl), record=record)
-
-            def stop_later() -> None:
-                time.sleep(seconds)
-                bridge.stop()
-
-            threading.Thread(target=stop_later, daemon=True).start()
-            try:
-                run_until_signal(bridge.run, bridge.stop, name="franka-bridge-inproc")
-            finally:
-                ep.close()
-    finally:
-        robot.close()
-    rows = {k: v[: record.count] for k, v in record.rows.items()}
-    return summarize(rows)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -236,7 +154,7 @@ def run(ns: argparse.Namespace) -> int:
     }
     with tempfile.TemporaryDirectory(prefix="franka-bench-") as tmp:
         workdir = Path(tmp)
-        for variant in ("zenoh", "inproc"):  # each on a fresh franky-sim at θd(0)
+        for variant in ("zenoh", "inloop"):  # each on a fresh franky-sim at θd(0)
             sim = Child(
                 f"franky-sim-{variant}",
                 [sys.executable, "-m", "franka_bridge.sim", "--speed", str(ns.sim_speed)],
@@ -244,10 +162,7 @@ def run(ns: argparse.Namespace) -> int:
             ).start()
             try:
                 ip = sim.wait_for(r"franky-sim ready at (\S+)", 120).group(1)
-                if variant == "zenoh":
-                    results[variant] = run_zenoh(ip, ns.seconds, workdir, extra)
-                else:
-                    results[variant] = run_inproc(ip, ns.seconds, ns.deadline_us, ns.miss_limit)
+                results[variant] = run_variant(ip, ns.seconds, workdir, extra, inloop=variant == "inloop")
             finally:
                 sim.stop(20.0)
     results["machine"]["loadavg_1m_end"] = round(os.getloadavg()[0], 2)

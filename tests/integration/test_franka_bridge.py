@@ -37,7 +37,7 @@ from franka_bridge.record import ACTION_CODES, OUTCOME_HIT, OUTCOME_MISS, PHASE_
 from franka_bridge.sim import SCENARIO_D_Q0_rad, random_loopback_addresses
 from franka_bridge.supervisor import Action, Phase
 from rabic_contract.client import control_request, fetch_meta
-from rabic_contract.codec import CommandEncoder, decode_health, decode_state
+from rabic_contract.codec import CommandEncoder, decode_health, decode_state, decode_telemetry
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import REFLEX_COMMUNICATION, HealthMsg, StateMsg
 from rabic_contract.robot import RobotState
@@ -618,3 +618,78 @@ def test_enforcing_real_time_on_a_kernel_without_it_fails_and_says_how_to_fall_b
     assert bridge.popen.wait(timeout=60) == 2
     out = bridge.output()
     assert "refused RealtimeConfig.kEnforce" in out and "--realtime-config ignore" in out
+
+
+# --------------------------------------------------------------------------------------------
+INLOOP_ID = "rabic-inloop@fr3"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("franky_sim", [SIM_SPEED], indirect=True)
+def test_controller_in_the_loop_tracks_publishes_telemetry_keeps_the_lease_and_restarts_after_estop(
+    franky_sim: FrankySim, spawn: Callable[..., Proc], hub: str, zsession: zenoh.Session, tmp_path: Path
+) -> None:
+    record = tmp_path / "record.npz"
+    telemetry = Collector(lambda b: decode_telemetry(b, 7))
+    tele_sub = zsession.declare_subscriber(KEYS.telemetry, telemetry)
+    states, health, subs = subscribe(zsession)
+    bridge = start_bridge(
+        spawn, franky_sim, hub, record,
+        "--tau-ext", "zero", "--deadline-us", "900", "--miss-limit", str(MISS_LIMIT),
+        "--controller", "rabic", "--scenario", "D", "--scenario-start",
+    )  # fmt: skip
+    bridge.wait_output("torque control started", 90)  # at once: nothing to wait for
+    assert f"computed in the loop ({INLOOP_ID})" in bridge.output()
+    wait_for(lambda: states.last() is not None, 10, "states")
+    t_start = state_time(states)
+    wait_for(lambda: state_time(states) >= t_start + TRACK_S, 120, f"{TRACK_S} s of tracking")
+
+    # a controller process cannot take the robot over: its claim is refused, naming the holder
+    claim = [r for r in control_request(zsession, ROBOT, "rabic@fr3", "claim") if r.responder_id == ROBOT]
+    assert claim and not claim[0].ok
+    assert claim[0].reason == "lease_held" and claim[0].lease_holder == INLOOP_ID
+    last_health(health, lambda h: h.lease_holder == INLOOP_ID and h.mode == "move", 5, "in-loop health")
+
+    # e-stop: damped and finished; recover: the controller restarts on the robot and drives again
+    robot_ok(control_request(zsession, ROBOT, "test", "estop"), "estop")
+    bridge.wait_output("safe stop (estop) done", 60)
+    robot_ok(control_request(zsession, ROBOT, "test", "recover"), "recover")
+    wait_for(lambda: bridge.output().count("torque control started") == 2, 60, "the motion to resume")
+    bridge.wait_output("restarting rabic on the robot", 10)
+    t_resume = state_time(states)
+    wait_for(lambda: state_time(states) >= t_resume + RESUME_S, 120, f"{RESUME_S} s after resuming")
+    for sub in (*subs, tele_sub):
+        sub.undeclare()
+    rows = stop_bridge(bridge, record)  # SIGTERM: the shutdown's safe stop, then exit 0
+    assert "safe stop (shutdown) done" in bridge.output()
+
+    t = rows["robot_time_s"] - rows["robot_time_s"][0]
+    action, outcome = rows["action"], rows["outcome"]
+    starts = np.flatnonzero(action == ACTION_CODES[Action.START])
+    finishes = np.flatnonzero(action == ACTION_CODES[Action.FINISH])
+    assert starts.size == 2 and finishes.size == 2, (starts, finishes)
+    np.testing.assert_allclose(rows["q"][starts[0]], SCENARIO_D_Q0_rad, atol=1e-3)  # started at θd(0)
+    for k, run in enumerate((np.arange(starts[0], finishes[0]), np.arange(starts[1], finishes[1]))):
+        hit = outcome[run] == OUTCOME_HIT
+        counted = hit | (outcome[run] == OUTCOME_MISS)
+        # in time (generous: a loaded CI machine; `rabic bench bridge` has the figures)
+        assert hit.sum() >= 0.9 * counted.sum(), (k, int(hit.sum()), int(counted.sum()))
+        # no torque jump and nothing for the bridge to clip: each torque's rate limit runs
+        # from what the robot applies (zero at the start, the held torque after a miss)
+        answered = run[hit | (run == run[0])]
+        np.testing.assert_array_equal(rows["sent"][answered], rows["cmd"][answered])
+        assert (np.abs(rows["cmd"][run[0]]) <= STEP_MAX_Nm).all()
+        # tracking within the derived bound, in the resumed run after its relaxation too
+        track = run if k == 0 else run[t[run] >= t[run[0]] + RESUME_S - 1.0]
+        err = np.abs(theta_d(t[track]) - rows["q"][track])
+        bound, hold_s = tracking_bound_rad(t[track], np.flatnonzero(outcome[track] == OUTCOME_HIT))
+        assert (err.max(axis=0) <= bound).all(), f"run {k}: {err.max(axis=0)} > {bound} (hold {hold_s} s)"
+
+    # telemetry as a controller process sends it: ~50 Hz of robot time, RABIC's signals
+    tel = telemetry.snapshot()
+    assert {m.controller_id for m in tel} == {INLOOP_ID} and {m.controller for m in tel} == {"rabic"}
+    ticks = np.array([m.tick for m in tel])
+    assert (np.diff(ticks) > 0).sum() >= 0.9 * (len(ticks) - 1)  # in order (one restart of the count)
+    assert len(tel) >= 0.8 * 50.0 * (TRACK_S + RESUME_S)
+    assert all(m.psi_hat is not None and np.isfinite(m.psi_hat).all() for m in tel)
+    assert max(float(np.abs(m.psi_hat).max()) for m in tel) > 0.0  # it adapts
