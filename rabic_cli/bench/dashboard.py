@@ -34,12 +34,19 @@ import psutil
 import zenoh
 
 from dashboard.headless import READY_LINE, require_chromium
-from rabic_cli.bench.results import LoopBenchConfig, cpu_percent, loop_children, loop_figures, tree_cpu_s
+from rabic_cli.bench.results import (
+    LoopBenchConfig,
+    bench_hub,
+    cpu_percent,
+    loop_children,
+    loop_figures,
+    tree_cpu_s,
+)
 from rabic_contract.codec import decode_health
 from rabic_contract.errors import DecodeError
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import HealthMsg
-from rabic_contract.proc import Child, free_port, rabic_argv, stop_all
+from rabic_contract.proc import Child, rabic_argv, stop_all
 from rabic_contract.zenoh_config import ZenohOptions, open_session
 
 LISTENING = re.compile(r"^dashboard listening on http://([\d.]+):(\d+)$", re.MULTILINE)
@@ -72,7 +79,7 @@ def measure_with_dashboard(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any
     ``pinning`` and ``page_ready_s``.
     """
     require_chromium()
-    hub = f"tcp/127.0.0.1:{free_port()}"
+    hub = bench_hub(cfg.transport, workdir)
     stats = workdir / "stats.npz"
     allowed = os.sched_getaffinity(0)
     ui = ui_cpus(allowed)

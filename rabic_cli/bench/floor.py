@@ -116,11 +116,18 @@ def controller(hub: str, seconds: float, reply_bytes: int, rt: RealtimeConfig) -
 
 
 def measure_floor(
-    seconds: float, state_bytes: int, command_bytes: int, workdir: Path, *, rt: bool = True
+    seconds: float,
+    state_bytes: int,
+    command_bytes: int,
+    workdir: Path,
+    *,
+    rt: bool = True,
+    hub: str | None = None,
 ) -> dict[str, Any]:
     """Both roles as child processes, the robot pinned as the emulator (CPU 1) and the
-    controller as the controller (CPU 0) when ``rt``; returns the round-trip percentiles."""
-    hub = f"tcp/127.0.0.1:{free_port()}"
+    controller as the controller (CPU 0) when ``rt``, meeting at ``hub`` (default: a free
+    TCP loopback port); returns the round-trip percentiles."""
+    hub = hub or f"tcp/127.0.0.1:{free_port()}"
     out = workdir / "floor_rtt.npy"
     base = [sys.executable, "-m", "rabic_cli.bench.floor"]
     rt_r = ["--cpus", "1"] if rt else ["--no-rt"]

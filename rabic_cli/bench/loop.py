@@ -17,7 +17,9 @@ from typing import Any
 import psutil
 
 from rabic_cli.bench.results import (
+    HUB_TRANSPORTS,
     LoopBenchConfig,
+    bench_hub,
     cpu_percent,
     cpu_s,
     loop_children,
@@ -46,6 +48,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--load", type=int, default=0, help="N busy processes at normal priority during every measurement"
     )
     parser.add_argument("--cfg", action="append", default=[], help="zenoh KEY:VALUE for both processes")
+    parser.add_argument(
+        "--transport",
+        choices=HUB_TRANSPORTS,
+        default="tcp",
+        help="how the processes meet, for the loop and its Zenoh floor alike: a TCP loopback port "
+        "(default) or a Unix socket (zenoh's unixsock-stream)",
+    )
     parser.add_argument("--verbose", action="store_true")
 
 
@@ -60,6 +69,7 @@ def run(ns: argparse.Namespace) -> int:
             dashboard=ns.dashboard,
             zenoh_cfg=tuple(ns.cfg),
             load=ns.load,
+            transport=ns.transport,
         )
     )
 
@@ -67,7 +77,7 @@ def run(ns: argparse.Namespace) -> int:
 def measure_loop(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any]:
     """One closed-loop run: emulator + controller, real time, ``cfg.seconds`` long."""
     stats = workdir / "stats.npz"
-    children = loop_children(cfg, f"tcp/127.0.0.1:{free_port()}", stats)
+    children = loop_children(cfg, bench_hub(cfg.transport, workdir), stats)
     try:
         for c in children:
             c.start()
@@ -85,6 +95,7 @@ def measure_loop(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any]:
         "model": cfg.model,
         "rt": cfg.rt,
         "zenoh_cfg": list(cfg.zenoh_cfg),
+        "transport": cfg.transport,
         **loop_figures(stats),
         "cpu_percent": cpu_percent(c0, c1, wall),
     }
@@ -124,7 +135,12 @@ def bench(cfg: LoopBenchConfig) -> int:
             result = measure_loop(cfg, Path(tmp))
             side_s = min(cfg.seconds, 20.0)
             floor = measure_floor(
-                side_s, STATE_BYTES[cfg.model], COMMAND_BYTES[cfg.model], Path(tmp), rt=cfg.rt
+                side_s,
+                STATE_BYTES[cfg.model],
+                COMMAND_BYTES[cfg.model],
+                Path(tmp),
+                rt=cfg.rt,
+                hub=bench_hub(cfg.transport, Path(tmp)),
             )
         udp = measure_udp(cfg.model, side_s)
         result["load_processes"] = cfg.load

@@ -5,6 +5,7 @@ the round-trip / jitter percentiles from the emulator's ``--stats`` file, and CP
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +16,7 @@ import psutil
 
 from rabic_contract.clock import summarize_us
 from rabic_contract.messages import HealthMsg
-from rabic_contract.proc import Child, rabic_argv
+from rabic_contract.proc import Child, free_port, rabic_argv
 from robot_runtime.deadline import DeadlineMonitor
 
 
@@ -30,6 +31,22 @@ class LoopBenchConfig:
     dashboard: bool = False
     zenoh_cfg: tuple[str, ...] = ()
     load: int = 0
+    transport: str = "tcp"
+
+
+HUB_TRANSPORTS = ("tcp", "unixsock")
+"""How the benchmarks' processes meet on one host: a TCP loopback port, or a Unix socket."""
+
+
+def bench_hub(transport: str, workdir: Path) -> str:
+    """A fresh hub endpoint for one measured run: a free loopback TCP port, or a Unix socket
+    in ``workdir`` (zenoh's ``unixsock-stream`` link)."""
+    if transport == "unixsock":
+        return f"unixsock-stream/{workdir / f'hub-{next(_HUB_IDS)}.sock'}"
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+_HUB_IDS = itertools.count()
 
 
 def loop_children(

@@ -89,6 +89,24 @@ def test_states_and_commands_flow_with_matching_seqs(spawn, hub, zsession) -> No
     assert all(np.all(np.isfinite(m.state.q_rad)) for m in moving)
 
 
+def test_a_unix_socket_hub_carries_the_loop(spawn, tmp_path: Path) -> None:
+    # the same-host alternative to the TCP hub (`rabic bench loop --transport unixsock`)
+    hub = f"unixsock-stream/{tmp_path / 'hub.sock'}"
+    with open_session(ZenohOptions(hub_endpoint=hub)) as session:
+        states, commands, health, subs = _observe(session)
+        try:
+            _start_pair(spawn, hub, miss_limit=100_000)
+            wait_for(lambda: len(commands.snapshot()) > 1000, 30.0, "1000 commands over the socket")
+            last = health.last
+            h = wait_for(lambda: last() if last() and last().cycles > 500 else None, 10.0, "health")
+            assert h.lease_holder == "rabic@fr3" and h.cycles - h.misses > 400 and not h.rejected
+            st = {m.seq for m in states.snapshot()}
+            assert sum(c.state_seq in st for c in commands.snapshot()) > 900
+        finally:
+            for sub in subs:
+                sub.undeclare()  # type: ignore[attr-defined]
+
+
 def test_paused_controller_trips_reflex_and_recover_resumes(spawn, hub, zsession) -> None:
     states, commands, health, _subs = _observe(zsession)
     _emu, ctl = _start_pair(spawn, hub)
