@@ -28,7 +28,6 @@ import math
 import os
 import signal
 import sys
-import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -77,7 +76,8 @@ class SoakConfig:
         warmup_s: RSS growth is measured from the first row ending after this [s].
         rt: real-time scheduling for the emulator and the controller, each on its own CPU
             (as `rabic up`, the default; False: ``--no-rt`` for both).
-        logs: keep the processes' logs in this directory (default: a temporary one).
+        logs: keep the processes' logs in this directory (default: next to the figure,
+            ``{figure stem}-logs``: a long run's anomaly needs its logs afterwards).
     """
 
     minutes: float
@@ -106,6 +106,14 @@ class SoakConfig:
         return f.with_name(f.stem + "-page.png")
 
     @property
+    def logs_path(self) -> Path:
+        """Where the processes' logs are kept."""
+        if self.logs is not None:
+            return self.logs
+        f = self.figure_path
+        return f.with_name(f.stem + "-logs")
+
+    @property
     def figure_path(self) -> Path:
         """Where the PNG goes."""
         if self.png_path is not None:
@@ -126,7 +134,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--row-seconds", type=float, default=60.0, help="seconds per row (default: 60)")
     parser.add_argument("--warmup-seconds", type=float, default=60.0, help="RSS growth counts after this")
     add_rt_switch(parser, "real time for emulator and controller, each on its own CPU")
-    parser.add_argument("--logs", help="keep the processes' logs in this directory")
+    parser.add_argument(
+        "--logs",
+        help="keep the processes' logs in this directory (default: next to the figure, FIGURE-logs/)",
+    )
     parser.add_argument("--verbose", action="store_true")
 
 
@@ -144,12 +155,9 @@ def run(ns: argparse.Namespace) -> int:
         rt=ns.rt,
         logs=Path(ns.logs) if ns.logs else None,
     )
-    if cfg.logs is not None:
-        cfg.logs.mkdir(parents=True, exist_ok=True)
-        result = soak(cfg, cfg.logs)
-    else:
-        with tempfile.TemporaryDirectory(prefix="rabic-soak-") as tmp:
-            result = soak(cfg, Path(tmp))
+    logs = cfg.logs_path
+    logs.mkdir(parents=True, exist_ok=True)
+    result = soak(cfg, logs)
     return 0 if result["completed"] else 1
 
 

@@ -152,3 +152,12 @@ def test_drift_compares_the_last_third_with_the_middle_third() -> None:
     assert d is not None
     assert d["middle_third_max"] == [2.0, 1.0] and d["last_third_max"] == [3.0, 1.0]
     assert d["ratio"] == [1.5, 1.0] and d["worst_ratio"] == 1.5
+
+
+def test_a_soak_keeps_its_logs_next_to_its_figure_unless_told_where() -> None:
+    from rabic_cli.bench.soak import SoakConfig
+
+    assert SoakConfig(minutes=1, json_path="out/soak.json").logs_path == Path("out/soak-logs")
+    assert SoakConfig(minutes=1, png_path=Path("f/a.png")).logs_path == Path("f/a-logs")
+    assert SoakConfig(minutes=1).logs_path == Path("soak-fr3-logs")
+    assert SoakConfig(minutes=1, logs=Path("/tmp/x")).logs_path == Path("/tmp/x")
