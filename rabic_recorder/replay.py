@@ -10,7 +10,8 @@ senders' ``t_send_ns`` only by the transport latency), divided by ``--speed``
 carry the robot id, so they are decoded and re-encoded with the new one (same ``seq`` and
 ``t_send_ns``; a payload the decoder rejects cannot be re-encoded and is skipped, counted);
 ``command`` and ``telemetry`` bytes do not name the robot and go out unchanged. Without
-``--robot`` every payload goes out byte for byte.
+``--robot`` every payload goes out byte for byte. Every recorded message goes out: the puts
+wait for room on a congested link (the pace slips) instead of dropping as the live loop does.
 
 So that the dashboard can show it, the replay declares the robot's liveliness token and
 serves the first recorded ``meta`` on ``rabic/{robot}/meta``; with the default zenoh
@@ -206,14 +207,18 @@ class Replayer:
     def run(self) -> ReplayStats:
         """Publish everything once; returns the counts."""
         cfg, k, s = self.cfg, self.keys, self.session
-        drop, real_time = zenoh.CongestionControl.DROP, zenoh.Priority.REAL_TIME
-        pubs = {  # the QoS of the original publishers
-            "state": s.declare_publisher(k.state, express=True, congestion_control=drop, priority=real_time),
-            "command": s.declare_publisher(
-                k.command, express=True, congestion_control=drop, priority=real_time
-            ),
-            "telemetry": s.declare_publisher(k.telemetry),
-            "health": s.declare_publisher(k.health),
+        # Not the live publishers' QoS (drop when a link's queue is full, real-time priority):
+        # a replay is not a control loop, and it must put out every recorded message. With
+        # DROP, a 4x replay on a machine with two busy processes lost up to 7 % of its states
+        # (tests/integration/test_recording.py). So every put waits for room (the pace slips
+        # instead), at the default priority, so that a replay sharing a router with a live loop
+        # never pre-empts that loop's states and torques.
+        block = zenoh.CongestionControl.BLOCK
+        pubs = {
+            "state": s.declare_publisher(k.state, express=True, congestion_control=block),
+            "command": s.declare_publisher(k.command, express=True, congestion_control=block),
+            "telemetry": s.declare_publisher(k.telemetry, congestion_control=block),
+            "health": s.declare_publisher(k.health, congestion_control=block),
         }
         meta_q = s.declare_queryable(k.meta, self._on_meta)
         token = s.liveliness().declare_token(k.alive)

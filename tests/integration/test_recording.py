@@ -289,11 +289,15 @@ def test_replay_republishes_at_pace_under_another_id(
     assert [decode_meta(m.payload.to_bytes()).meta.robot_id for m in metas] == ["fr3-replay"]
     assert player.popen.wait(timeout=60) == 0, player.output()
     wall = time.monotonic() - t0
-    wait_for(lambda: len(got["state"]) >= len(recorded["state"]), 5.0, "every replayed state")
+    wait_for(
+        lambda: len(got["state"]) >= len(recorded["state"]),
+        5.0,
+        f"every replayed state (recorded {len(recorded['state'])})",
+    )
     for sub in subs:
         sub.undeclare()
-    for kind in ("state", "command", "telemetry", "health"):
-        assert len(got[kind]) == len(recorded[kind]), kind
+    for kind in ("state", "command", "telemetry", "health"):  # none dropped, even on a loaded machine
+        assert len(got[kind]) == len(recorded[kind]), (kind, len(got[kind]), len(recorded[kind]))
     # command and telemetry do not name the robot: the exact bytes; state/health re-encoded
     assert got["command"] == [m.data for m in recorded["command"]]
     assert got["telemetry"] == [m.data for m in recorded["telemetry"]]
