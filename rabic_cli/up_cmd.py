@@ -25,11 +25,16 @@ from rabic_contract.zenoh_config import (
     ZenohOptions,
     add_zenoh_arguments,
     open_session,
+    wait_matched,
     zenoh_argv,
 )
 from rabic_scenarios.catalog import scenario_for
 
 log = logging.getLogger("rabic.up")
+
+RECORDER_READY_TIMEOUT_S = 30.0
+"""How long `rabic up --record` waits for the recorder's subscriptions before it starts
+the controller [s] (its imports take seconds on a loaded machine)."""
 
 
 @dataclass(frozen=True)
@@ -118,6 +123,24 @@ def summary_lines(h: HealthMsg | None, seconds: float) -> list[str]:
     ]
 
 
+def _wait_recorder(session: zenoh.Session, robot: str, recorder: Child) -> None:
+    """Until the recorder subscribes to the robot's states (the controller starts after
+    it, so the recording holds the controller's whole run: on a loaded machine the
+    recorder's start-up took ~0.5 s longer than the robot's, and the first commands went
+    unrecorded)."""
+    pub = session.declare_publisher(RobotKeys.for_robot(robot).state)  # never put: only matched
+    try:
+        subscribed = wait_matched(pub, RECORDER_READY_TIMEOUT_S, give_up=lambda: not recorder.alive())
+        if not subscribed and recorder.alive():  # (if it exited, the loop below stops everything)
+            log.warning(
+                "the recorder did not subscribe within %.0f s: starting the controller anyway "
+                "(the recording may miss its start)",
+                RECORDER_READY_TIMEOUT_S,
+            )
+    finally:
+        pub.undeclare()
+
+
 def up(cfg: UpConfig) -> int:
     """Start everything, print what runs where, stop all cleanly on a signal."""
     scenario = scenario_for(cfg.model, cfg.scenario)
@@ -168,11 +191,14 @@ def up(cfg: UpConfig) -> int:
                 rabic_argv("foxglove", "--robot", robot, "--port", str(cfg.foxglove_port), *zargs),
             )
         )
-    if cfg.record:  # first started, last stopped: it records the whole run
+    if cfg.record:  # started right after the robot (its hub), stopped last: the whole run
         children.insert(
-            0, Child("recorder", rabic_argv("record", "--robot", robot, "--out", cfg.record, *zargs))
+            1, Child("recorder", rabic_argv("record", "--robot", robot, "--out", cfg.record, *zargs))
         )
     role = {c.name: c for c in children}
+    recorder = role.get("recorder")
+    stop_order = [] if recorder is None else [recorder]  # stop_all stops the list's end first
+    stop_order += [c for c in children if c is not recorder]
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -200,6 +226,8 @@ def up(cfg: UpConfig) -> int:
                 c.start()
                 if c.name == "emulator":
                     time.sleep(0.2)  # let the hub listen first (the others retry anyway)
+                if c is recorder:
+                    _wait_recorder(session, robot, recorder)
             print(f"rabic up: scenario {scenario.name} ({scenario.description})")
             emu = role["emulator"]
             print(f"  emulator   pid {emu.pid}: {scenario.model} robot {robot!r}, zenoh hub {hub}")
@@ -223,13 +251,13 @@ def up(cfg: UpConfig) -> int:
                     break
                 if until is not None and time.monotonic() >= until:
                     break
-            codes = stop_all(children)
+            codes = stop_all(stop_order)
             time.sleep(0.3)  # the emulator's final health message
             sub.undeclare()
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-        stop_all(children)
+        stop_all(stop_order)
     print(
         "\n".join(
             [

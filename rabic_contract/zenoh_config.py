@@ -23,6 +23,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import threading
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -284,3 +287,26 @@ def open_session(opts: ZenohOptions) -> zenoh.Session:
                 "tcp/127.0.0.1:PORT for a second robot, or --hub for another rendezvous"
             )
         raise SessionOpenError(f"cannot open a zenoh session: {exc}{hint}") from None
+
+
+def publisher_matched(pub: zenoh.Publisher) -> bool:
+    """Whether a subscriber anywhere on the network matches ``pub``'s key."""
+    status: object = pub.matching_status  # a MatchingStatus at run time (the stub says bool)
+    return bool(getattr(status, "matching", status))
+
+
+def wait_matched(pub: zenoh.Publisher, timeout_s: float, give_up: Callable[[], bool] | None = None) -> bool:
+    """Wait until a subscriber matches ``pub`` (woken by a matching listener), at most
+    ``timeout_s`` [s], or until ``give_up()`` (checked every 50 ms) says so; returns whether
+    one matches."""
+    matched = threading.Event()
+    listener = pub.declare_matching_listener(lambda st: matched.set() if st.matching else None)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not (matched.is_set() or publisher_matched(pub)):
+            if (give_up is not None and give_up()) or time.monotonic() > deadline:
+                return False
+            matched.wait(min(0.05, max(0.0, deadline - time.monotonic())))
+        return True
+    finally:
+        listener.undeclare()  # type: ignore[no-untyped-call]  # zenoh stubs leave it untyped

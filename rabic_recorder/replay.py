@@ -43,6 +43,7 @@ from rabic_contract.zenoh_config import (
     SessionOpenError,
     ZenohOptions,
     open_session,
+    publisher_matched,
 )
 from rabic_recorder.recorder import ReadResult, read_recording
 
@@ -144,11 +145,6 @@ def _scan(path: Path) -> tuple[str, bytes | None]:
     return robot, None
 
 
-def _matching(pub: zenoh.Publisher) -> bool:
-    status: object = pub.matching_status  # a MatchingStatus at run time (the stub says bool)
-    return bool(getattr(status, "matching", status))
-
-
 class Replayer:
     """Puts the recorded payloads on a session, paced."""
 
@@ -189,7 +185,7 @@ class Replayer:
         """Wait (up to ``wait_s``) until someone subscribes to one of the keys, so that a
         dashboard or recorder started alongside sees the replay from its beginning."""
         deadline = time.monotonic() + self.cfg.wait_s
-        while not any(_matching(p) for p in pubs):
+        while not any(publisher_matched(p) for p in pubs):
             if time.monotonic() > deadline or self._stop.wait(0.01):
                 log.info("no subscriber to the keys of robot %r yet: replaying anyway", self.robot)
                 return

@@ -52,6 +52,8 @@ def robot(hub: str, seconds: float, payload_bytes: int, out: Path, rt: RealtimeC
     """The robot side: ``seconds`` of paced states; writes the round trips [µs] to ``out``."""
     import zenoh
 
+    from rabic_contract.zenoh_config import wait_matched
+
     n = int(seconds * 1000)
     rtt = np.zeros(n)
     got = 0
@@ -73,9 +75,7 @@ def robot(hub: str, seconds: float, payload_bytes: int, out: Path, rt: RealtimeC
         pub = _publisher(s, STATE_KEY)
         sub = s.declare_subscriber(COMMAND_KEY, zenoh.handlers.Callback(on_command, indirect=False))
         with RealtimeScope(rt, "floor robot"):
-            deadline = time.monotonic() + 30.0
-            while not bool(getattr(pub.matching_status, "matching", False)) and time.monotonic() < deadline:
-                time.sleep(0.05)  # the controller subscribed
+            wait_matched(pub, 30.0)  # the controller subscribed
             t_next = time.monotonic_ns() + 200_000_000
             for k in range(n):
                 wait_until(t_next, 100_000)

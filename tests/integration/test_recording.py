@@ -251,7 +251,10 @@ def test_up_with_record_records_the_whole_run(
         for sender, s in seqs[kind].items():
             _assert_contiguous(s, f"{kind} from {sender}")
     (states,) = seqs["state"].values()
-    assert len(states) > 3000
+    (commands,) = seqs["command"].values()
+    # the controller starts once the recorder has subscribed: its whole run is in the file
+    assert commands[0] == 0, f"the recording starts at the controller's command {commands[0]}"
+    assert states[0] < h0.tick and len(states) > 3000, (states[0], h0.tick, len(states))
 
 
 def _record_short_run(spawn: Spawn, hub: str, zsession: zenoh.Session, out: Path) -> None:
