@@ -48,6 +48,7 @@ from pathlib import Path
 from typing import IO, Any, Protocol
 
 import msgpack
+import msgspec
 import numpy as np
 import zenoh
 from mcap.exceptions import InvalidMagic
@@ -151,12 +152,16 @@ def json_schema(kind: str) -> bytes:
     return json.dumps({"title": f"rabic.{kind}", "type": "object", "properties": props}).encode()
 
 
+_MSGPACK = msgspec.msgpack.Decoder()
+_JSON = msgspec.json.Encoder()  # NaN and ±inf become null; floats in their shortest round-trip form
+_NATIVE_F64 = sys.byteorder == "little"
+
+
 def _jsonable(value: Any) -> Any:
     if isinstance(value, bytes):  # f64[n], little-endian
-        arr = np.frombuffer(value, dtype="<f8")
-        if np.isfinite(arr).all():
-            return arr.tolist()
-        return [x if np.isfinite(x) else None for x in arr.tolist()]
+        if _NATIVE_F64 and len(value) % 8 == 0:
+            return memoryview(value).cast("d").tolist()
+        return np.frombuffer(value, dtype="<f8").tolist()
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, list):
@@ -166,9 +171,19 @@ def _jsonable(value: Any) -> Any:
 
 def payload_to_json(payload: bytes) -> dict[str, Any]:
     """The wire map of an accepted payload as JSON-ready values (bins → number arrays)."""
-    m = msgpack.unpackb(payload)
-    out: dict[str, Any] = _jsonable(m)
+    out: dict[str, Any] = _jsonable(_MSGPACK.decode(payload))
     return out
+
+
+def payload_json_bytes(payload: bytes) -> bytes:
+    """The JSON text of an accepted payload (non-finite numbers as ``null``).
+
+    msgspec's encoder, not :func:`json.dumps`: the recorder writes one of these per state
+    and per command (2 kHz), and on this kind of 2-core machine json's float formatting
+    alone took ~25 µs of a state, msgspec ~2 µs (the recorder used ~46 % of a CPU, half
+    of it in JSON).
+    """
+    return _JSON.encode(payload_to_json(payload))
 
 
 # ---------------------------------------------------------------- extra channels
@@ -289,7 +304,7 @@ class RecordingWriter:
             sequence=seq & 0xFFFFFFFF,
         )
         if header is not None:
-            data = json.dumps(payload_to_json(payload), separators=(",", ":"), allow_nan=False).encode()
+            data = payload_json_bytes(payload)
             self._w.add_message(
                 channel_id=self._json[kind],
                 log_time=log_ns,
