@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from rabic_contract.clock import summarize_us, wait_until
-from rabic_contract.proc import Child, free_port, stop_all
+from rabic_contract.proc import Child, stop_all
 from rabic_contract.rt import RealtimeConfig, RealtimeScope, parse_cpus
 
 STATE_KEY = "rabic/floor/state"
@@ -127,7 +127,9 @@ def measure_floor(
     """Both roles as child processes, the robot pinned as the emulator (CPU 1) and the
     controller as the controller (CPU 0) when ``rt``, meeting at ``hub`` (default: a free
     TCP loopback port); returns the round-trip percentiles."""
-    hub = hub or f"tcp/127.0.0.1:{free_port()}"
+    from rabic_cli.bench.results import bench_hub  # (not at the top: the children import this module)
+
+    hub = hub or bench_hub("tcp", workdir)
     out = workdir / "floor_rtt.npy"
     base = [sys.executable, "-m", "rabic_cli.bench.floor"]
     rt_r = ["--cpus", "1"] if rt else ["--no-rt"]
