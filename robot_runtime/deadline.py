@@ -56,6 +56,7 @@ class DeadlineMonitor:
         self.jitter = LatencyStats(latency_window)
         self.rtt_log: LatencyStats | None = None
         self.jitter_log: LatencyStats | None = None
+        self.miss_log: list[int] | None = None
         self.rejected = RejectCounter()
         self.reset()
 
@@ -96,10 +97,13 @@ class DeadlineMonitor:
             self.rtt_log.add_ns(rtt_ns)
         self._push(1)
 
-    def miss(self, tick: int) -> bool:
-        """No command in time. Returns True when this miss trips the reflex."""
+    def miss(self, tick: int, t_ns: int = 0) -> bool:
+        """No command in time (noticed at ``t_ns``, the caller's monotonic clock [ns]: kept
+        with :meth:`keep_all_samples`). Returns True when this miss trips the reflex."""
         self.cycles += 1
         self.misses += 1
+        if self.miss_log is not None:
+            self.miss_log.append(t_ns)
         self.consecutive_misses += 1
         if self.consecutive_misses > self.consecutive_misses_max:
             self.consecutive_misses_max = self.consecutive_misses
@@ -110,9 +114,11 @@ class DeadlineMonitor:
         return False
 
     def keep_all_samples(self, capacity: int) -> None:
-        """Also keep up to ``capacity`` samples of the whole run (for benchmarks)."""
+        """Also keep up to ``capacity`` samples of the whole run, and the time of every miss
+        (for benchmarks)."""
         self.rtt_log = LatencyStats(capacity)
         self.jitter_log = LatencyStats(capacity)
+        self.miss_log = []
 
     def add_jitter(self, lateness_ns: int) -> None:
         """Record a tick's lateness against its absolute deadline."""

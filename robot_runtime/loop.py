@@ -245,7 +245,7 @@ class RobotLoop:
             t_send = ep.publish_state(state, seq)
         if not self.driven:
             return False  # idle: the holder has not started yet, nothing is counted
-        if mon.miss(state.tick):
+        if mon.miss(state.tick, time.monotonic_ns()):
             log.error(
                 "reflex: %d consecutive missed commands at tick %d "
                 "(communication_constraints_violation); send recover",

@@ -1,6 +1,6 @@
-"""`rabic bench loop`: the real closed loop at 1 kHz with separate processes, plus a raw-UDP
-baseline measured in the same run (and, with ``--dashboard``, the same loop with a
-dashboard and a headless browser attached)."""
+"""`rabic bench loop`: the real closed loop at 1 kHz with separate processes, plus, in the same
+run, the bare Zenoh floor, a raw-UDP baseline and the machine's own stalls (and, with
+``--dashboard``, the same loop with a dashboard and a headless browser attached)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import psutil
 
 from rabic_cli.bench.results import (
@@ -26,6 +27,7 @@ from rabic_cli.bench.results import (
     loop_figures,
     write_json,
 )
+from rabic_cli.bench.stalls import Observers, measure_stalls, miss_coincidence
 from rabic_cli.bench.udp import ping
 from rabic_contract.clock import summarize_us
 from rabic_contract.proc import Child, free_port, stop_all
@@ -55,6 +57,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="how the processes meet, for the loop and its Zenoh floor alike: a TCP loopback port "
         "(default) or a Unix socket (zenoh's unixsock-stream)",
     )
+    parser.add_argument(
+        "--observe-stalls",
+        action="store_true",
+        help="watch every CPU for stalls during the loop (a 1 kHz observer above the loop's "
+        "priority, ~2 %% of each CPU) and count the misses that had one in their cycle",
+    )
     parser.add_argument("--verbose", action="store_true")
 
 
@@ -70,6 +78,7 @@ def run(ns: argparse.Namespace) -> int:
             zenoh_cfg=tuple(ns.cfg),
             load=ns.load,
             transport=ns.transport,
+            observe_stalls=ns.observe_stalls,
         )
     )
 
@@ -78,18 +87,28 @@ def measure_loop(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any]:
     """One closed-loop run: emulator + controller, real time, ``cfg.seconds`` long."""
     stats = workdir / "stats.npz"
     children = loop_children(cfg, bench_hub(cfg.transport, workdir), stats)
+    observers: Observers | None = None
+    seen = None
     try:
         for c in children:
             c.start()
         time.sleep(2.0)  # discovery, meta, lease (the loop counts only once driven)
         procs = {c.name: psutil.Process(c.pid) for c in children}
+        observers = Observers(cfg.seconds) if cfg.observe_stalls else None
         c0 = {name: cpu_s(p) for name, p in procs.items()}
         w0 = time.monotonic()
         time.sleep(cfg.seconds)
         c1 = {name: cpu_s(p) for name, p in procs.items()}
         wall = time.monotonic() - w0
+        seen = observers.result() if observers is not None else None
     finally:
+        if observers is not None:
+            observers.close()
         stop_all(children, timeout_s=10)
+    extra: dict[str, Any] = {}
+    if seen is not None:
+        with np.load(stats) as z:
+            extra["stalls_during_loop"] = miss_coincidence(z["miss_ns"].tolist(), seen)
     return {
         "seconds": cfg.seconds,
         "model": cfg.model,
@@ -98,6 +117,7 @@ def measure_loop(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any]:
         "transport": cfg.transport,
         **loop_figures(stats),
         "cpu_percent": cpu_percent(c0, c1, wall),
+        **extra,
     }
 
 
@@ -126,7 +146,8 @@ def busy_load(n: int) -> list[Child]:
 
 def bench(cfg: LoopBenchConfig) -> int:
     """Print and optionally write the figures: the loop, then, in the same minutes and under
-    the same load, the bare Zenoh floor and the raw-UDP baseline."""
+    the same load, the bare Zenoh floor, the raw-UDP baseline and the machine's stalls
+    (:mod:`rabic_cli.bench.stalls`: about the miss rate the machine alone causes)."""
     from rabic_cli.bench.floor import measure_floor
 
     load = busy_load(cfg.load)
@@ -143,6 +164,7 @@ def bench(cfg: LoopBenchConfig) -> int:
                 hub=bench_hub(cfg.transport, Path(tmp)),
             )
         udp = measure_udp(cfg.model, side_s)
+        stalls = measure_stalls(side_s, rt=cfg.rt)
         result["load_processes"] = cfg.load
         result["zenoh_floor_rtt_us"] = floor
         result["rtt_p50_ratio_vs_floor"] = (
@@ -151,6 +173,11 @@ def bench(cfg: LoopBenchConfig) -> int:
         result["udp_baseline_rtt_us"] = udp
         result["rtt_p50_ratio_vs_udp"] = (
             round(result["rtt_us"]["p50"] / udp["p50"], 2) if udp["p50"] else None
+        )
+        result["machine_stalls"] = stalls
+        rate = stalls["stalled_period_rate"]
+        result["miss_rate_vs_stalled_periods"] = (
+            round(result["miss_rate"] / rate, 2) if rate and result["miss_rate"] is not None else None
         )
         if cfg.dashboard:
             from rabic_cli.bench.dashboard import measure_with_dashboard

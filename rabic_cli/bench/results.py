@@ -32,6 +32,7 @@ class LoopBenchConfig:
     zenoh_cfg: tuple[str, ...] = ()
     load: int = 0
     transport: str = "tcp"
+    observe_stalls: bool = False
 
 
 HUB_TRANSPORTS = ("tcp", "unixsock")
@@ -71,13 +72,14 @@ def loop_children(
 
 
 def save_stats(path: str | Path, monitor: DeadlineMonitor, health: HealthMsg) -> None:
-    """The emulator's ``--stats`` file: every round-trip and jitter sample of the run
-    (:meth:`~robot_runtime.deadline.DeadlineMonitor.keep_all_samples`) and the final counters.
+    """The emulator's ``--stats`` file: every round-trip and jitter sample of the run, the
+    time of every miss (:meth:`~robot_runtime.deadline.DeadlineMonitor.keep_all_samples`) and
+    the final counters.
 
     Raises:
         ValueError: the monitor was not keeping all samples.
     """
-    if monitor.rtt_log is None or monitor.jitter_log is None:
+    if monitor.rtt_log is None or monitor.jitter_log is None or monitor.miss_log is None:
         raise ValueError("the deadline monitor was not keeping all samples (keep_all_samples)")
     counters = {
         "cycles": health.cycles,
@@ -92,6 +94,7 @@ def save_stats(path: str | Path, monitor: DeadlineMonitor, health: HealthMsg) ->
         path,
         rtt_us=np.array(monitor.rtt_log.samples()),
         jitter_us=np.array(monitor.jitter_log.samples()),
+        miss_ns=np.array(monitor.miss_log, dtype=np.int64),
         counters=np.array(json.dumps(counters)),
     )
 

@@ -41,6 +41,7 @@ from dashboard.headless import END_DEAD_LINE, END_LIVE_LINE
 from rabic_cli.bench.results import LoopBenchConfig, loop_children, write_json
 from rabic_cli.bench.soak_report import goals, row_line, summarize, summary_lines, write_figure
 from rabic_cli.bench.soak_watch import EstimatePeaks, HealthTally, ProcessSampler, RecordingTail, SeqCount
+from rabic_cli.bench.stalls import measure_stalls
 from rabic_contract.client import control_request
 from rabic_contract.errors import ParameterError
 from rabic_contract.keys import RobotKeys
@@ -78,6 +79,9 @@ class SoakConfig:
             (as `rabic up`, the default; False: ``--no-rt`` for both).
         logs: keep the processes' logs in this directory (default: next to the figure,
             ``{figure stem}-logs``: a long run's anomaly needs its logs afterwards).
+        stall_s: measure the machine's own stalls (:mod:`rabic_cli.bench.stalls`) this long
+            before the run and again after it [s]; 0: not at all. Over half an hour the
+            machine changes: the two brackets show by how much.
     """
 
     minutes: float
@@ -90,6 +94,7 @@ class SoakConfig:
     warmup_s: float = 60.0
     rt: bool = True
     logs: Path | None = None
+    stall_s: float = 20.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.minutes) and self.minutes > 0):
@@ -98,6 +103,8 @@ class SoakConfig:
             raise ParameterError("model", f"is {self.model!r}", "fr3 or wmm")
         if not 1.0 <= self.row_s <= 3600.0:
             raise ParameterError("row-seconds", f"is {self.row_s}", "1 to 3600 [s]")
+        if not (math.isfinite(self.stall_s) and 0.0 <= self.stall_s <= 600.0):
+            raise ParameterError("stall-seconds", f"is {self.stall_s}", "0 (none) to 600 [s]")
 
     @property
     def screenshot_path(self) -> Path:
@@ -138,6 +145,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--logs",
         help="keep the processes' logs in this directory (default: next to the figure, FIGURE-logs/)",
     )
+    parser.add_argument(
+        "--stall-seconds",
+        type=float,
+        default=20.0,
+        help="measure the machine's own stalls this long before and after the run (0: not; default 20)",
+    )
     parser.add_argument("--verbose", action="store_true")
 
 
@@ -154,6 +167,7 @@ def run(ns: argparse.Namespace) -> int:
         warmup_s=ns.warmup_seconds,
         rt=ns.rt,
         logs=Path(ns.logs) if ns.logs else None,
+        stall_s=ns.stall_seconds,
     )
     logs = cfg.logs_path
     logs.mkdir(parents=True, exist_ok=True)
@@ -340,6 +354,10 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
     restarts_sent = 0
     recoveries_at_start = 0
     stopped_by: int | None = None
+    stalls: dict[str, Any] = {}
+    if cfg.stall_s > 0:
+        print(f"soak: the machine's own stalls, {cfg.stall_s:g} s ...", flush=True)
+        stalls["before"] = measure_stalls(cfg.stall_s, rt=cfg.rt)
     with _Stop() as stop, open_session(ZenohOptions(hub_endpoint=hub)) as session:
         subs = [
             session.declare_subscriber(keys.health, lambda s: tally.on_payload(s.payload.to_bytes())),
@@ -412,12 +430,17 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
             _stop_children(children)
             for sub in subs:
                 sub.undeclare()
+    if cfg.stall_s > 0 and stopped_by is None and not error:
+        print(f"soak: the machine's own stalls again, {cfg.stall_s:g} s ...", flush=True)
+        stalls["after"] = measure_stalls(cfg.stall_s, rt=cfg.rt)
     recording = None
     if cfg.record is not None and cfg.record.exists():
         print(f"soak: reading {cfg.record} back ...", flush=True)
         recording = check_recording(cfg.record)
     summary = summarize(rows, cfg.warmup_s)
     summary["scenario_restarts"] = {"sent": restarts_sent, "seen_in_health": tally.restarts}
+    if stalls:
+        summary["machine_stalls"] = stalls
     summary["recovers_sent"] = {
         "before_rows": recoveries_at_start,
         "during_rows": recovery.sent - recoveries_at_start,

@@ -21,6 +21,10 @@ def _fmt(x: float | None, spec: str = ".0f") -> str:
     return "-" if x is None else format(x, spec)
 
 
+def _percent(fraction: float | None) -> str:
+    return "-" if fraction is None else f"{100 * fraction:.4f} %"
+
+
 def _peak(values: list[float] | None) -> float | None:
     return None if not values else max(values)
 
@@ -148,6 +152,13 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
         f"rss growth MB after {s['rss_growth_after_s']:.0f} s: "
         + ", ".join(f"{k} {_fmt(v, '+.1f')}" for k, v in s["rss_growth_MB"].items()),
     ]
+    stalls = s.get("machine_stalls")
+    if stalls:
+        brackets = " / ".join(f"{when} {_percent(m['stalled_period_rate'])}" for when, m in stalls.items())
+        lines.append(
+            f"machine stalls ≥ {next(iter(stalls.values()))['stall_us']:g} µs, share of 1 ms periods: "
+            f"{brackets} (the loop missed {rate}: see rabic_cli/bench/stalls.py)"
+        )
     for key, name in (("phi_abs_max", "max |φ̂|"), ("psi_max", "max ψ̂")):
         if s[key] is not None:
             d = s[key.split("_")[0] + "_drift"]

@@ -40,6 +40,8 @@ MINUTES = 2
 RSS_GROWTH_MB = 30.0
 RECORDED_MIN_FRACTION = 0.999
 DRIVEN_MIN_FRACTION = 0.9
+STALL_S = 2.0
+"""The machine-stall brackets before and after the run, short here (the benchmark: 20 s)."""
 """Cycles counted in a row ≥ this × its 1 kHz ticks (start-up is before the first row)."""
 
 
@@ -60,6 +62,8 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
         "--logs",
         str(tmp_path / "logs"),
         "--rt",
+        "--stall-seconds",
+        str(STALL_S),
     )
     code = soak.wait(MINUTES * 60 + 300)
     assert code == 0, soak.output()[-4000:]
@@ -104,3 +108,14 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
     assert result["recording"]["kinds"]["state"]["recorded"] == len(seqs)
 
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    # the machine's own stalls, before and after, on every CPU the run may use
+    stalls = summary["machine_stalls"]
+    assert set(stalls) == {"before", "after"}, stalls
+    for m in stalls.values():
+        assert m["rt"] is True and m["cpus"], m
+        for cpu in m["cpus"].values():
+            assert STALL_S * 0.7 <= cpu["spun_s"] <= STALL_S * 1.5, m
+            assert 0.0 <= cpu["lost_fraction"] < 0.5, m
+        assert 0.0 <= m["stalled_period_rate"] <= 1.0, m
+    assert "machine stalls ≥ 500 µs" in soak.output()

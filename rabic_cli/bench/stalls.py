@@ -1,0 +1,318 @@
+"""The machine's own floor for a 1 kHz loop: how often each CPU is taken away from a
+real-time thread that wants it all the time.
+
+One process per CPU, pinned to it, spins reading the monotonic clock at ``SCHED_FIFO``
+(above the loop's threads) and records every gap between two consecutive readings longer
+than a few microseconds: time in which the CPU ran something else: an interrupt, the
+kernel, or, on a virtual machine, the host (a vCPU preempted by the host or held in a VM
+exit; the guest's ``steal`` counter sees only part of it). Nothing in the guest at a lower
+priority can cause a gap, so with nothing else running the gaps are what the machine
+costs any real-time loop, whatever its language or transport.
+
+The spin runs in bursts of :data:`BURST_NS` separated by :data:`REST_NS` of sleep:
+Linux's real-time throttling (``sched_rt_runtime_us``, 950 ms per second by default) would
+otherwise take the CPU for 50 ms each second, which is the kernel protecting itself, not
+a stall. The rests are not measured.
+
+A stall of at least :data:`STALL_US` leaves a 1 ms period less time than the loop's round
+trip and physics step need (≥ ~450 µs on the machines this project runs on), so a 1 ms
+period that such a stall overlaps, on either loop CPU, is one the loop is likely to miss:
+``stalled_period_rate``, the fraction of such periods, is about the miss rate the machine
+alone causes a 1 kHz loop (a stall costs the period only when it falls in the part of the
+cycle the loop needs, so the loop's own miss rate comes out near it, not exactly at it).
+
+The spinners need the CPUs to themselves, so they run before or after the loop, and the
+machine changes from one minute to the next. :func:`start_observers` watches *during* the
+loop instead: one process per CPU at ``SCHED_FIFO`` :data:`OBSERVE_PRIORITY` (above the
+loop) wakes on the absolute 1 ms grid and notes every wake-up at least :data:`LATE_NS` late,
+a CPU that was not available for that long; :func:`miss_coincidence` then counts how many
+of the loop's misses had such a stall in their cycle, against how many cycles had one at
+all. It costs each CPU ~2 % and can delay a loop thread by a wake-up (~20 µs), so it is
+opt-in (``rabic bench loop --observe-stalls``).
+
+:func:`measure_stalls` runs the spinners; ``python -m rabic_cli.bench.stalls CPU SECONDS
+[--rt] [--observe]`` is one spinner or observer (JSON on stdout).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+BURST_NS = 20_000_000
+"""Spin this long between rests [ns] (duty cycle 20/22 ≈ 91 % < the 95 % RT limit)."""
+REST_NS = 2_000_000
+"""Sleep this long between bursts [ns]."""
+RECORD_NS = 20_000
+"""Gaps of at least this much are recorded [ns] (a clock read costs ~0.1 µs)."""
+STALL_US = 500.0
+"""A stall this long or longer likely costs the 1 ms loop its period [µs]."""
+THRESHOLDS_US = (50.0, 200.0, 500.0, 1000.0, 2000.0)
+"""Stalls counted per minute at each of these lengths or longer [µs]."""
+SPIN_PRIORITY = 80
+"""SCHED_FIFO priority of the spinners: above the loop's threads (50 and 60)."""
+PERIOD_NS = 1_000_000
+OBSERVE_PRIORITY = 90
+"""SCHED_FIFO priority of the observers: above the loop's threads and the spinners."""
+LATE_NS = 250_000
+"""An observer's wake-up this late or later is a stall [ns] (its own wake-up: ~20-60 µs)."""
+
+
+def spin(seconds: float, record_ns: int = RECORD_NS) -> tuple[list[tuple[int, int]], int]:
+    """Spin on the calling thread's CPU for ``seconds``; returns the gaps ``(start [ns],
+    length [ns])`` of at least ``record_ns`` and the time spun [ns]."""
+    now = time.monotonic_ns
+    gaps: list[tuple[int, int]] = []
+    add = gaps.append
+    spun = 0
+    t_end = now() + int(seconds * 1e9)
+    while True:
+        t0 = prev = now()
+        t_burst = t0 + BURST_NS
+        while prev < t_burst:
+            t = now()
+            if t - prev >= record_ns:
+                add((prev, t - prev))
+            prev = t
+        spun += prev - t0
+        if prev >= t_end:
+            return gaps, spun
+        time.sleep(REST_NS * 1e-9)
+
+
+def observe(seconds: float, late_ns: int = LATE_NS) -> tuple[list[tuple[int, int]], int, int, int]:
+    """Wake on the absolute 1 ms grid for ``seconds``; returns the wake-ups at least
+    ``late_ns`` late as ``(grid time [ns], lateness [ns])`` (the CPU was unavailable over
+    about that interval), the number of wake-ups, and the first and last grid time [ns]."""
+    now = time.monotonic_ns
+    late: list[tuple[int, int]] = []
+    t = t_first = now() + PERIOD_NS
+    t_end = t + int(seconds * 1e9)
+    n = 0
+    while t < t_end:
+        d = t - now()
+        if d > 0:
+            time.sleep(d * 1e-9)
+        lateness = now() - t
+        n += 1
+        if lateness >= late_ns:
+            late.append((t, lateness))
+        t += PERIOD_NS
+        if lateness > PERIOD_NS:  # skip the periods slept through instead of bursting
+            t += (lateness // PERIOD_NS) * PERIOD_NS
+    return late, n, t_first, t - PERIOD_NS
+
+
+def stalled_periods(gaps: Iterable[tuple[int, int]], stall_ns: int, period_ns: int = PERIOD_NS) -> set[int]:
+    """Indices of the ``period_ns`` periods (on the absolute monotonic grid) that a gap of at
+    least ``stall_ns`` overlaps."""
+    out: set[int] = set()
+    for start, length in gaps:
+        if length >= stall_ns:
+            out.update(range(start // period_ns, (start + length) // period_ns + 1))
+    return out
+
+
+def summarize(
+    gaps_by_cpu: Mapping[int, Sequence[tuple[int, int]]],
+    spun_ns_by_cpu: Mapping[int, int],
+    rt: bool,
+    stall_us: float = STALL_US,
+) -> dict[str, Any]:
+    """The figures of one measurement: per CPU, stalls per minute at each threshold, the
+    longest, the share of the time lost; over all CPUs, the stalled 1 ms periods."""
+    per_cpu: dict[str, Any] = {}
+    periods: set[int] = set()
+    stall_ns = int(stall_us * 1000)
+    for cpu, gaps in sorted(gaps_by_cpu.items()):
+        spun = spun_ns_by_cpu[cpu]
+        minutes = spun / 60e9 if spun else 0.0
+        lengths = [g for _, g in gaps]
+        per_cpu[str(cpu)] = {
+            "spun_s": round(spun / 1e9, 3),
+            "per_minute_ge_us": {
+                f"{th:g}": round(sum(1 for g in lengths if g >= th * 1000) / minutes, 1) if minutes else None
+                for th in THRESHOLDS_US
+            },
+            "max_us": round(max(lengths, default=0) / 1000, 1),
+            "lost_fraction": round(sum(lengths) / spun, 6) if spun else None,
+        }
+        periods |= stalled_periods(gaps, stall_ns)
+    spun_periods = min(spun_ns_by_cpu.values(), default=0) // PERIOD_NS
+    return {
+        "rt": rt,
+        "stall_us": stall_us,
+        "cpus": per_cpu,
+        "stalled_periods": len(periods),
+        "stalled_period_rate": round(len(periods) / spun_periods, 6) if spun_periods else None,
+    }
+
+
+def _spawn(
+    cpus: Iterable[int] | None, seconds: float, flags: Sequence[str]
+) -> dict[int, subprocess.Popen[str]]:
+    chosen = sorted(cpus) if cpus is not None else sorted(os.sched_getaffinity(0))
+    cmd = [sys.executable, "-m", "rabic_cli.bench.stalls"]
+    return {
+        cpu: subprocess.Popen(
+            [*cmd, str(cpu), str(seconds), *flags],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for cpu in chosen
+    }
+
+
+def _collect(procs: Mapping[int, subprocess.Popen[str]], timeout_s: float) -> dict[int, dict[str, Any]]:
+    """The JSON of every child (killing any still running at the end).
+
+    Raises:
+        RuntimeError: a child failed (its error output in the message).
+    """
+    results: dict[int, dict[str, Any]] = {}
+    try:
+        for cpu, p in procs.items():
+            out, err = p.communicate(timeout=timeout_s)
+            if p.returncode != 0:
+                raise RuntimeError(f"stall process on CPU {cpu} failed ({p.returncode}): {err.strip()}")
+            results[cpu] = json.loads(out)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    return results
+
+
+def _gaps(r: Mapping[str, Any]) -> list[tuple[int, int]]:
+    return [(int(a), int(b)) for a, b in r["gaps"]]
+
+
+def measure_stalls(seconds: float, cpus: Iterable[int] | None = None, *, rt: bool = True) -> dict[str, Any]:
+    """Spin on every CPU of ``cpus`` (default: all this process may use) at once for
+    ``seconds``, one child process each; the :func:`summarize` figures.
+
+    Raises:
+        RuntimeError: a spinner failed.
+    """
+    results = _collect(_spawn(cpus, seconds, ["--rt"] if rt else []), seconds * 2 + 30)
+    return summarize(
+        {cpu: _gaps(r) for cpu, r in results.items()},
+        {cpu: int(r["spun_ns"]) for cpu, r in results.items()},
+        rt=all(r["rt"] for r in results.values()),
+    )
+
+
+@dataclass(frozen=True)
+class Observed:
+    """What the observers saw.
+
+    Attributes:
+        late_by_cpu: the late wake-ups per CPU, ``(grid time [ns], lateness [ns])``.
+        wakeups: wake-ups of the CPU that had the fewest (the periods observed).
+        span_ns: the time all observers watched, first to last wake-up [ns].
+        rt: every observer got its real-time priority.
+    """
+
+    late_by_cpu: dict[int, list[tuple[int, int]]]
+    wakeups: int
+    span_ns: tuple[int, int]
+    rt: bool
+
+
+class Observers:
+    """:func:`observe` on every CPU for ``seconds``, in child processes, while the caller runs
+    its loop (see the module's docstring); :meth:`result` waits for them."""
+
+    def __init__(self, seconds: float, cpus: Iterable[int] | None = None) -> None:
+        self.seconds = seconds
+        self._procs = _spawn(cpus, seconds, ["--rt", "--observe"])
+
+    def result(self) -> Observed:
+        """Wait for the observers.
+
+        Raises:
+            RuntimeError: an observer failed.
+        """
+        results = _collect(self._procs, self.seconds * 2 + 30)
+        rs = list(results.values())
+        return Observed(
+            late_by_cpu={cpu: _gaps(r) for cpu, r in results.items()},
+            wakeups=min((int(r["wakeups"]) for r in rs), default=0),
+            span_ns=(
+                max((int(r["t0_ns"]) for r in rs), default=0),
+                min((int(r["t1_ns"]) for r in rs), default=-1),
+            ),
+            rt=all(r["rt"] for r in rs),
+        )
+
+    def close(self) -> None:
+        """Kill observers still running (after an error)."""
+        for p in self._procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+def miss_coincidence(miss_ns: Sequence[int], seen: Observed, period_ns: int = PERIOD_NS) -> dict[str, Any]:
+    """How many misses (each noticed at its deadline, ``miss_ns``) inside the observed span
+    had an observed stall on some CPU in their cycle (the period before the deadline),
+    against the share of all observed periods that had one: a share of misses far above
+    the share of periods says the misses are the machine's doing."""
+    intervals = [(t - lateness, t) for gaps in seen.late_by_cpu.values() for t, lateness in gaps]
+    t0, t1 = seen.span_ns
+    inside = [m for m in miss_ns if t0 + period_ns <= m <= t1]
+    # a stall [a, b] overlaps the miss's cycle [m - period, m] if a <= m and b >= m - period
+    matched = sum(1 for m in inside if any(a <= m and b >= m - period_ns for a, b in intervals))
+    periods = len({k for a, b in intervals for k in range(a // period_ns, b // period_ns + 1)})
+    return {
+        "rt": seen.rt,
+        "late_us": LATE_NS / 1000,
+        "misses_observed": len(inside),
+        "misses_with_stall": matched,
+        "share_of_misses": round(matched / len(inside), 3) if inside else None,
+        "share_of_periods": round(periods / seen.wakeups, 5) if seen.wakeups else None,
+        "late_wakeups_per_cpu": {str(c): len(g) for c, g in sorted(seen.late_by_cpu.items())},
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """One spinner: pin to CPU, optionally SCHED_FIFO, spin, print the gaps as JSON."""
+    p = argparse.ArgumentParser(prog="python -m rabic_cli.bench.stalls")
+    p.add_argument("cpu", type=int)
+    p.add_argument("seconds", type=float)
+    p.add_argument("--rt", action="store_true", help="SCHED_FIFO (where permitted)")
+    p.add_argument("--observe", action="store_true", help="observe (1 kHz wake-ups) instead of spinning")
+    ns = p.parse_args(argv)
+    os.sched_setaffinity(0, {ns.cpu})
+    rt = False
+    if ns.rt:
+        prio = OBSERVE_PRIORITY if ns.observe else SPIN_PRIORITY
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+            rt = True
+        except OSError as exc:
+            print(f"stall process: SCHED_FIFO refused ({exc}): at normal priority", file=sys.stderr)
+    gc.disable()  # a collection would look like a stall
+    if ns.observe:
+        late, wakeups, t0, t1 = observe(ns.seconds)
+        json.dump(
+            {"cpu": ns.cpu, "rt": rt, "wakeups": wakeups, "t0_ns": t0, "t1_ns": t1, "gaps": late}, sys.stdout
+        )
+    else:
+        gaps, spun = spin(ns.seconds)
+        json.dump({"cpu": ns.cpu, "rt": rt, "spun_ns": spun, "gaps": gaps}, sys.stdout)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,142 @@
+"""The machine-stall figures of `rabic bench loop` (rabic_cli.bench.stalls): the period
+arithmetic, and a real spinner that must see a CPU taken from it."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from rabic_cli.bench.stalls import (
+    Observed,
+    Observers,
+    measure_stalls,
+    miss_coincidence,
+    stalled_periods,
+    summarize,
+)
+
+MS = 1_000_000
+
+
+def test_a_stall_counts_every_period_it_overlaps() -> None:
+    gaps = [
+        (10 * MS + 900_000, 600_000),  # 10.9-11.5 ms: periods 10 and 11
+        (20 * MS + 100_000, 300_000),  # shorter than the 500 µs stall: not counted
+        (30 * MS, 2_500_000),  # 30-32.5 ms: periods 30, 31, 32
+    ]
+    assert stalled_periods(gaps, 500_000) == {10, 11, 30, 31, 32}
+
+
+def test_stalls_on_two_cpus_in_one_period_count_once() -> None:
+    out = summarize(
+        {0: [(5 * MS + 100_000, 700_000)], 1: [(5 * MS + 200_000, 600_000), (7 * MS, 100_000)]},
+        {0: 1000 * MS, 1: 1000 * MS},
+        rt=True,
+    )
+    assert out["stalled_periods"] == 1
+    assert out["stalled_period_rate"] == pytest.approx(1e-3)
+    cpu1 = out["cpus"]["1"]
+    assert cpu1["per_minute_ge_us"]["50"] == pytest.approx(2 * 60)  # 2 gaps in 1 s
+    assert cpu1["per_minute_ge_us"]["500"] == pytest.approx(60)
+    assert cpu1["max_us"] == 600.0
+    assert cpu1["lost_fraction"] == pytest.approx(0.7e-3)
+
+
+def test_nothing_spun_gives_no_rates() -> None:
+    out = summarize({0: []}, {0: 0}, rt=False)
+    assert out["stalled_period_rate"] is None
+    assert out["cpus"]["0"]["lost_fraction"] is None
+
+
+def test_misses_are_matched_with_the_stalls_in_their_cycle() -> None:
+    seen = Observed(
+        # wake-ups (grid time, lateness): stalls over [9.4, 10] ms on CPU 0, [49, 52] ms on CPU 1
+        late_by_cpu={0: [(10 * MS, 600_000)], 1: [(52 * MS, 3 * MS)]},
+        wakeups=100,
+        span_ns=(0, 100 * MS),
+        rt=True,
+    )
+    misses = [
+        10 * MS + 500_000,  # its cycle [9.5, 10.5] ms holds the first stall
+        30 * MS,  # nothing in [29, 30] ms
+        50 * MS,  # inside the second
+        53 * MS,  # its cycle [52, 53] ms touches the second's end
+        150 * MS,  # after the observed span: not counted
+    ]
+    out = miss_coincidence(misses, seen)
+    assert out["misses_observed"] == 4
+    assert out["misses_with_stall"] == 3
+    assert out["share_of_misses"] == 0.75
+    assert out["share_of_periods"] == pytest.approx((2 + 4) / 100)  # periods 9, 10 and 49-52
+    assert out["late_wakeups_per_cpu"] == {"0": 1, "1": 1}
+
+
+def test_no_misses_gives_no_share() -> None:
+    seen = Observed(late_by_cpu={0: []}, wakeups=1000, span_ns=(0, 1000 * MS), rt=True)
+    out = miss_coincidence([], seen)
+    assert out["share_of_misses"] is None and out["share_of_periods"] == 0.0
+
+
+def _can_use_fifo() -> bool:
+    try:
+        param = os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, param)
+    except (OSError, AttributeError):
+        return False
+    return True
+
+
+HOG = """
+import os, sys, time
+os.sched_setaffinity(0, {int(sys.argv[1])})
+os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(90))  # above the spinner's 80
+t_end = time.monotonic() + float(sys.argv[2])
+while time.monotonic() < t_end:
+    time.sleep(0.05)
+    t = time.monotonic_ns() + 3_000_000
+    while time.monotonic_ns() < t:  # take the CPU for 3 ms
+        pass
+"""
+
+
+@pytest.mark.skipif(not _can_use_fifo(), reason="needs SCHED_FIFO (root or CAP_SYS_NICE)")
+def test_the_spinner_sees_a_cpu_taken_from_it() -> None:
+    """A higher-priority process takes CPU 0 for 3 ms every ~53 ms: the spinner on CPU 0 must
+    count those stalls (≥ 2 ms each, about 19 a second) and the stalled periods with them."""
+    hog = subprocess.Popen([sys.executable, "-c", HOG, "0", "60"])
+    try:
+        out = measure_stalls(1.5, cpus=[0], rt=True)
+        assert hog.poll() is None  # it ran through the whole measurement
+    finally:
+        hog.kill()
+        hog.wait(timeout=30)
+    assert out["rt"] is True
+    cpu0 = out["cpus"]["0"]
+    assert cpu0["spun_s"] == pytest.approx(1.5, abs=0.3)
+    assert cpu0["max_us"] >= 2000
+    assert cpu0["per_minute_ge_us"]["2000"] >= 5 * 40  # ≥ 5 a second of the ~19 (generous)
+    assert out["stalled_period_rate"] >= 0.02  # ≥ 3 periods per stall, ~19 a second: ~6 %
+
+
+@pytest.mark.skipif(not _can_use_fifo(), reason="needs SCHED_FIFO (root or CAP_SYS_NICE)")
+def test_the_observer_sees_a_cpu_taken_from_it() -> None:
+    """The same hog, now above the observers too (priority 95): the observer on CPU 0 wakes
+    up late by up to its 3 ms about 19 times a second; CPU 1 is left alone."""
+    hog = subprocess.Popen([sys.executable, "-c", HOG.replace("param(90)", "param(95)"), "0", "60"])
+    try:
+        seen = Observers(1.5, cpus=[0]).result()
+        assert hog.poll() is None
+    finally:
+        hog.kill()
+        hog.wait(timeout=30)
+    assert seen.rt
+    assert 1200 <= seen.wakeups <= 1600
+    late = seen.late_by_cpu[0]
+    assert len(late) >= 5 * 1.5  # ≥ 5 a second of the ~19 (generous)
+    assert max(lateness for _, lateness in late) >= 1_500_000
+    t0, t1 = seen.span_ns
+    assert 1.3e9 <= t1 - t0 <= 1.6e9
