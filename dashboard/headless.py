@@ -10,12 +10,17 @@ draws, several seconds of shader compilation at page load).
 ``python -m dashboard.headless URL [--seconds S]`` keeps one page open (until SIGTERM) and
 prints :data:`READY_LINE` once the page shows the robot and the controller live; a
 benchmark starts it as a child process so its CPU use can be pinned and measured apart.
+With ``--memory-every S`` it also prints the page's own memory every S seconds
+(:data:`PAGE_MEMORY_LINE`: the JavaScript heap in use and the DOM's element count), which
+tells a page that leaks from a browser whose resident memory grows by itself (caches,
+software WebGL): the soak samples the browser's RSS and these side by side.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import sys
 import threading
@@ -46,6 +51,20 @@ LIVE_JS = (
     " return el !== null && el.dataset.robot === 'live' && el.dataset.controller === 'live'; }"
 )
 """True once the dashboard's status banner says both the robot and the controller are live."""
+PAGE_MEMORY_JS = (
+    "() => { if (window.gc) window.gc();"
+    " return { heap: performance.memory ? performance.memory.usedJSHeapSize : null,"
+    " nodes: document.getElementsByTagName('*').length }; }"
+)
+"""The page's JavaScript heap in use [bytes] (Chromium's ``performance.memory``) right after
+a full collection, and its number of DOM elements. Without the collection a reading lands
+anywhere on the collector's sawtooth (28, 47, 65, 25 MB in four readings a minute apart);
+after it, the heap is what the page holds. ``--memory-every`` starts chromium with
+:data:`MEMORY_ARGS` for both."""
+MEMORY_ARGS = ("--enable-precise-memory-info", "--js-flags=--expose-gc")
+PAGE_MEMORY_LINE = "page memory"
+PAGE_MEMORY_RX = re.compile(PAGE_MEMORY_LINE + r": js_heap_MB (\S+) dom_nodes (\d+)")
+"""What ``--memory-every`` prints, and how a reader finds it again."""
 
 
 class BrowserMissing(RabicError, FileNotFoundError):
@@ -69,41 +88,65 @@ PUMP_MS = 1000
 """While the page stays open, Playwright's connection is served this often [ms]."""
 
 
-def _keep_open(page: Page, stop: threading.Event, seconds: float | None) -> None:
+def page_memory_line(page: Page) -> str:
+    """One :data:`PAGE_MEMORY_LINE` for ``page`` now."""
+    m = page.evaluate(PAGE_MEMORY_JS)
+    heap = "-" if m.get("heap") is None else f"{m['heap'] / 1e6:.2f}"
+    return f"{PAGE_MEMORY_LINE}: js_heap_MB {heap} dom_nodes {int(m['nodes'])}"
+
+
+def last_page_memory(output: str) -> dict[str, float | int | None] | None:
+    """The last :data:`PAGE_MEMORY_LINE` in a browser's ``output``, parsed (None: none yet)."""
+    matches = PAGE_MEMORY_RX.findall(output)
+    if not matches:
+        return None
+    heap, nodes = matches[-1]
+    return {"js_heap_MB": None if heap == "-" else float(heap), "dom_nodes": int(nodes)}
+
+
+def _keep_open(
+    page: Page, stop: threading.Event, seconds: float | None, memory_every_s: float | None
+) -> None:
     """Until ``stop`` or ``seconds``, in Playwright's own waits: they dispatch what the
     browser sends meanwhile. Blocked outside Playwright (``stop.wait()``), the sync API
     serves nothing, the browser's events pile up in its driver for the whole run, and at
     the end the page's check and screenshot wait behind them: after a 30-minute soak neither
     came within the 60 s the soak gives the browser to stop."""
     deadline = None if seconds is None else time.monotonic() + seconds
+    next_memory = time.monotonic() if memory_every_s else None
     while not stop.is_set():
+        if next_memory is not None and memory_every_s and time.monotonic() >= next_memory:
+            print(page_memory_line(page), flush=True)
+            next_memory += memory_every_s
         left_ms = PUMP_MS if deadline is None else min(PUMP_MS, (deadline - time.monotonic()) * 1e3)
         if left_ms <= 0:
             return
         page.wait_for_timeout(left_ms)
 
 
-def browse(url: str, seconds: float | None, screenshot: str | None = None) -> int:
+def browse(
+    url: str, seconds: float | None, screenshot: str | None = None, memory_every_s: float | None = None
+) -> int:
     """Open ``url`` in headless chromium and keep it open (until SIGTERM or ``seconds``).
 
     Prints :data:`READY_LINE` once the page shows the robot and the controller live; with
     ``screenshot``, at the end whether it still does (:data:`END_LIVE_LINE` or
-    :data:`END_DEAD_LINE`) and a PNG of the page to that file.
+    :data:`END_DEAD_LINE`) and a PNG of the page to that file; with ``memory_every_s``, a
+    :data:`PAGE_MEMORY_LINE` that often from then on.
     """
     from playwright.sync_api import sync_playwright
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
     with sync_playwright() as pw:
-        browser = pw.chromium.launch(
-            executable_path=require_chromium(), headless=True, args=list(CHROMIUM_ARGS)
-        )
+        args = [*CHROMIUM_ARGS, *(MEMORY_ARGS if memory_every_s else ())]
+        browser = pw.chromium.launch(executable_path=require_chromium(), headless=True, args=args)
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 900})
             page.goto(url)
             page.wait_for_function(LIVE_JS, timeout=120_000, polling=250)
             print(READY_LINE, flush=True)
-            _keep_open(page, stop, seconds)
+            _keep_open(page, stop, seconds, memory_every_s)
             if screenshot:
                 live = bool(page.evaluate(LIVE_JS))
                 print(END_LIVE_LINE if live else END_DEAD_LINE, flush=True)
@@ -119,8 +162,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("url")
     p.add_argument("--seconds", type=float, help="close after this long (default: until SIGTERM)")
     p.add_argument("--screenshot", help="at the end: say whether the page is still live, save it here")
+    p.add_argument("--memory-every", type=float, metavar="S", help="print the page's memory every S seconds")
     ns = p.parse_args(argv)
-    return browse(ns.url, ns.seconds, ns.screenshot)
+    if ns.memory_every is not None and not ns.memory_every > 0:
+        p.error(f"--memory-every: got {ns.memory_every}, want a time > 0 [s]")
+    return browse(ns.url, ns.seconds, ns.screenshot, ns.memory_every)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ from typing import Any
 
 import zenoh
 
-from dashboard.headless import END_DEAD_LINE, END_LIVE_LINE
+from dashboard.headless import END_DEAD_LINE, END_LIVE_LINE, last_page_memory
 from rabic_cli.bench.results import LoopBenchConfig, loop_children, write_json
 from rabic_cli.bench.soak_report import goals, row_line, summarize, summary_lines, write_figure
 from rabic_cli.bench.soak_watch import EstimatePeaks, HealthTally, ProcessSampler, RecordingTail, SeqCount
@@ -228,10 +228,13 @@ def _stop_children(children: list[Child]) -> None:
     stop_all([c for c in children if c not in ui and c not in recorder], timeout_s=15)
 
 
-def _start_dashboard(model: str, hub: str, workdir: Path, screenshot: Path) -> list[Child]:
+def _start_dashboard(
+    model: str, hub: str, workdir: Path, screenshot: Path, memory_every_s: float
+) -> list[Child]:
     """`rabic dashboard` and a headless chromium on its page, pinned and niced; returns
-    both once the page shows the robot and the controller live. When stopped, the browser
-    says whether the page still is and saves it to ``screenshot``."""
+    both once the page shows the robot and the controller live. The browser prints the
+    page's memory every ``memory_every_s``; when stopped, it says whether the page is still
+    live and saves it to ``screenshot``."""
     from dashboard.headless import READY_LINE, require_chromium
     from rabic_cli.bench.dashboard import LISTENING, pinned, ui_cpus
 
@@ -246,7 +249,13 @@ def _start_dashboard(model: str, hub: str, workdir: Path, screenshot: Path) -> l
     url = f"http://{m.group(1)}:{m.group(2)}/"
     browser = Child(
         "browser",
-        pinned(ui, [sys.executable, "-m", "dashboard.headless", url, "--screenshot", str(screenshot)]),
+        pinned(
+            ui,
+            [
+                *(sys.executable, "-m", "dashboard.headless", url),
+                *("--screenshot", str(screenshot), "--memory-every", f"{memory_every_s:g}"),
+            ],
+        ),
         workdir / "browser.log",
     )
     browser.start()
@@ -318,6 +327,7 @@ def _row(
     peaks: EstimatePeaks,
     sampler: ProcessSampler,
     tail: RecordingTail | None,
+    browser: Child | None,
 ) -> dict[str, Any]:
     row: dict[str, Any] = {
         "index": index,
@@ -331,6 +341,8 @@ def _row(
     if tail is not None:
         tail.poll()
         row["recording"] = tail.counts()
+    if browser is not None:
+        row["page_memory"] = last_page_memory(browser.output())
     return row
 
 
@@ -355,6 +367,7 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
     recoveries_at_start = 0
     stopped_by: int | None = None
     stalls: dict[str, Any] = {}
+    browser: Child | None = None
     if cfg.stall_s > 0:
         print(f"soak: the machine's own stalls, {cfg.stall_s:g} s ...", flush=True)
         stalls["before"] = measure_stalls(cfg.stall_s, rt=cfg.rt)
@@ -378,7 +391,10 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
                 children.append(rec.start())
                 rec.wait_for(RECORDING_LOG, START_TIMEOUT_S)
             if cfg.dashboard:
-                children += _start_dashboard(cfg.model, hub, workdir, cfg.screenshot_path)
+                children += _start_dashboard(
+                    cfg.model, hub, workdir, cfg.screenshot_path, memory_every_s=min(cfg.row_s, 60.0) / 2
+                )
+                browser = children[-1]
             _wait_driven(tally, children, recovery, START_TIMEOUT_S)  # after the page's load
             recoveries_at_start = recovery.sent
             for c in children:  # the browser with its processes; the loops without their idle pollers
@@ -409,7 +425,7 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
                     tail.poll()
                     next_tail = now + int(TAIL_PERIOD_S * 1e9)
                 if now >= min(next_row, end_ns):
-                    rows.append(_row(len(rows), t0, now, row_start, tally, peaks, sampler, tail))
+                    rows.append(_row(len(rows), t0, now, row_start, tally, peaks, sampler, tail, browser))
                     print(row_line(rows[-1], n_rows), flush=True)
                     row_start, next_row = now, next_row + int(cfg.row_s * 1e9)
                     if now >= end_ns:
@@ -421,7 +437,7 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
             if stopped_by is not None:
                 now = time.monotonic_ns()
                 if now - row_start > 1e9:  # the part-row up to Ctrl-C
-                    rows.append(_row(len(rows), t0, now, row_start, tally, peaks, sampler, tail))
+                    rows.append(_row(len(rows), t0, now, row_start, tally, peaks, sampler, tail, browser))
                     print(row_line(rows[-1], n_rows), flush=True)
         except ChildError as exc:
             error = str(exc)
@@ -446,7 +462,6 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
         "during_rows": recovery.sent - recoveries_at_start,
     }
     page_live = None
-    browser = next((c for c in children if c.name == "browser"), None)
     if browser is not None:
         out = browser.output()
         page_live = True if END_LIVE_LINE in out else False if END_DEAD_LINE in out else None

@@ -82,6 +82,19 @@ def rss_growth(rows: list[dict[str, Any]], warmup_s: float) -> dict[str, float |
     return {k: None if base.get(k) is None or end.get(k) is None else round(end[k] - base[k], 1) for k in end}
 
 
+def page_memory_change(rows: list[dict[str, Any]], warmup_s: float) -> dict[str, Any] | None:
+    """The page's JavaScript heap [MB] and DOM element count at the first row ending after
+    ``warmup_s`` and at the last row (None: no browser, or fewer than two readings)."""
+    seen = [r["page_memory"] for r in rows if r["t_end_s"] >= warmup_s - 1e-6 and r.get("page_memory")]
+    if len(seen) < 2:
+        return None
+    first, last = seen[0], seen[-1]
+    return {
+        "js_heap_MB": [first["js_heap_MB"], last["js_heap_MB"]],
+        "dom_nodes": [first["dom_nodes"], last["dom_nodes"]],
+    }
+
+
 def summarize(rows: list[dict[str, Any]], warmup_s: float) -> dict[str, Any]:
     """The whole soak from its rows."""
     cycles = sum(r["cycles"] for r in rows)
@@ -109,6 +122,7 @@ def summarize(rows: list[dict[str, Any]], warmup_s: float) -> dict[str, Any]:
         "rss_MB_end": rows[-1]["rss_MB"] if rows else {},
         "rss_growth_MB": growth,
         "rss_growth_after_s": warmup_s,
+        "page_memory": page_memory_change(rows, warmup_s),
         "phi_abs_max": _max_over(rows, "phi_abs_max"),
         "psi_max": _max_over(rows, "psi_max"),
         "phi_drift": drift(rows, "phi_abs_max"),
@@ -152,6 +166,13 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
         f"rss growth MB after {s['rss_growth_after_s']:.0f} s: "
         + ", ".join(f"{k} {_fmt(v, '+.1f')}" for k, v in s["rss_growth_MB"].items()),
     ]
+    page = s.get("page_memory")
+    if page:
+        heap, nodes = page["js_heap_MB"], page["dom_nodes"]
+        lines.append(
+            f"page after {s['rss_growth_after_s']:.0f} s: JS heap {_fmt(heap[0], '.1f')} → "
+            f"{_fmt(heap[1], '.1f')} MB, DOM elements {nodes[0]} → {nodes[1]} (the browser's RSS is above)"
+        )
     stalls = s.get("machine_stalls")
     if stalls:
         brackets = " / ".join(f"{when} {_percent(m['stalled_period_rate'])}" for when, m in stalls.items())
@@ -210,6 +231,9 @@ def write_figure(rows: list[dict[str, Any]], path: Path, title: str) -> None:
         for name in rows[0][key] if rows else {}:
             ax.plot(t, [r[key][name] for r in rows], marker=".", label=name)
         ax.set(ylabel=ylabel, title="CPU" if key == "cpu_percent" else "resident memory (RSS)")
+    heap = [(r.get("page_memory") or {}).get("js_heap_MB") for r in rows]
+    if any(h is not None for h in heap):
+        axes[2][1].plot(t, heap, ls="--", marker=".", color="black", label="page JS heap")
     for ax, key, name in ((axes[3][0], "phi_abs_max", "max |φ̂|"), (axes[3][1], "psi_max", "max ψ̂")):
         vals = [r[key] for r in rows]
         if any(v is not None for v in vals):

@@ -66,25 +66,30 @@ LATE_NS = 250_000
 """An observer's wake-up this late or later is a stall [ns] (its own wake-up: ~20-60 µs)."""
 
 
-def spin(seconds: float, record_ns: int = RECORD_NS) -> tuple[list[tuple[int, int]], int]:
+def spin(seconds: float, record_ns: int = RECORD_NS) -> tuple[list[tuple[int, int]], int, int]:
     """Spin on the calling thread's CPU for ``seconds``; returns the gaps ``(start [ns],
-    length [ns])`` of at least ``record_ns`` and the time spun [ns]."""
+    length [ns])`` of at least ``record_ns``, the time spun [ns] and the loop's iterations
+    (a speed figure: the same interpreter on a CPU that the host slows down iterates less)."""
     now = time.monotonic_ns
     gaps: list[tuple[int, int]] = []
     add = gaps.append
     spun = 0
+    iterations = 0
     t_end = now() + int(seconds * 1e9)
     while True:
         t0 = prev = now()
         t_burst = t0 + BURST_NS
+        n = 0
         while prev < t_burst:
             t = now()
+            n += 1
             if t - prev >= record_ns:
                 add((prev, t - prev))
             prev = t
         spun += prev - t0
+        iterations += n
         if prev >= t_end:
-            return gaps, spun
+            return gaps, spun, iterations
         time.sleep(REST_NS * 1e-9)
 
 
@@ -126,9 +131,11 @@ def summarize(
     spun_ns_by_cpu: Mapping[int, int],
     rt: bool,
     stall_us: float = STALL_US,
+    iterations_by_cpu: Mapping[int, int] | None = None,
 ) -> dict[str, Any]:
     """The figures of one measurement: per CPU, stalls per minute at each threshold, the
-    longest, the share of the time lost; over all CPUs, the stalled 1 ms periods."""
+    longest, the share of the time lost and the spin loop's speed (iterations per µs of the
+    time not lost); over all CPUs, the stalled 1 ms periods."""
     per_cpu: dict[str, Any] = {}
     periods: set[int] = set()
     stall_ns = int(stall_us * 1000)
@@ -144,6 +151,7 @@ def summarize(
             },
             "max_us": round(max(lengths, default=0) / 1000, 1),
             "lost_fraction": round(sum(lengths) / spun, 6) if spun else None,
+            "iterations_per_us": _rate(iterations_by_cpu, cpu, spun - sum(lengths)),
         }
         periods |= stalled_periods(gaps, stall_ns)
     spun_periods = min(spun_ns_by_cpu.values(), default=0) // PERIOD_NS
@@ -197,6 +205,12 @@ def _gaps(r: Mapping[str, Any]) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in r["gaps"]]
 
 
+def _rate(iterations_by_cpu: Mapping[int, int] | None, cpu: int, ns: int) -> float | None:
+    if iterations_by_cpu is None or cpu not in iterations_by_cpu or ns <= 0:
+        return None
+    return round(iterations_by_cpu[cpu] * 1000 / ns, 3)
+
+
 def measure_stalls(seconds: float, cpus: Iterable[int] | None = None, *, rt: bool = True) -> dict[str, Any]:
     """Spin on every CPU of ``cpus`` (default: all this process may use) at once for
     ``seconds``, one child process each; the :func:`summarize` figures.
@@ -209,6 +223,7 @@ def measure_stalls(seconds: float, cpus: Iterable[int] | None = None, *, rt: boo
         {cpu: _gaps(r) for cpu, r in results.items()},
         {cpu: int(r["spun_ns"]) for cpu, r in results.items()},
         rt=all(r["rt"] for r in results.values()),
+        iterations_by_cpu={cpu: int(r["iterations"]) for cpu, r in results.items()},
     )
 
 
@@ -309,8 +324,10 @@ def main(argv: list[str] | None = None) -> int:
             {"cpu": ns.cpu, "rt": rt, "wakeups": wakeups, "t0_ns": t0, "t1_ns": t1, "gaps": late}, sys.stdout
         )
     else:
-        gaps, spun = spin(ns.seconds)
-        json.dump({"cpu": ns.cpu, "rt": rt, "spun_ns": spun, "gaps": gaps}, sys.stdout)
+        gaps, spun, iterations = spin(ns.seconds)
+        json.dump(
+            {"cpu": ns.cpu, "rt": rt, "spun_ns": spun, "iterations": iterations, "gaps": gaps}, sys.stdout
+        )
     return 0
 
 

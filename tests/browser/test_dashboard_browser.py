@@ -18,6 +18,7 @@ import pytest
 import zenoh
 from playwright.sync_api import Page
 
+from dashboard.headless import last_page_memory, page_memory_line
 from rabic_contract.codec import decode_state, decode_telemetry
 from rabic_contract.keys import RobotKeys
 from rabic_contract.robot import MODE_ESTOP, MODE_IDLE, MODE_MOVE
@@ -171,6 +172,13 @@ def test_page_renders_the_robot_in_3d(
     shot = artifacts_dir() / "dashboard-fr3.png"
     page.screenshot(path=str(shot))
     assert shot.stat().st_size > 20_000
+
+    # what the soak samples of the page: its JS heap and DOM, printed and parsed back
+    memory = last_page_memory("noise\n" + page_memory_line(page) + "\n")
+    assert memory is not None
+    heap = memory["js_heap_MB"]
+    assert heap is not None and 1.0 < heap < 2000.0, memory
+    assert int(memory["dom_nodes"] or 0) > 50, memory  # the panels, plots and banner
 
 
 def test_plots_advance_and_match_telemetry(

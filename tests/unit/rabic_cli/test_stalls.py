@@ -35,6 +35,7 @@ def test_stalls_on_two_cpus_in_one_period_count_once() -> None:
         {0: [(5 * MS + 100_000, 700_000)], 1: [(5 * MS + 200_000, 600_000), (7 * MS, 100_000)]},
         {0: 1000 * MS, 1: 1000 * MS},
         rt=True,
+        iterations_by_cpu={0: 9_993_000, 1: 9_993_000},
     )
     assert out["stalled_periods"] == 1
     assert out["stalled_period_rate"] == pytest.approx(1e-3)
@@ -43,6 +44,8 @@ def test_stalls_on_two_cpus_in_one_period_count_once() -> None:
     assert cpu1["per_minute_ge_us"]["500"] == pytest.approx(60)
     assert cpu1["max_us"] == 600.0
     assert cpu1["lost_fraction"] == pytest.approx(0.7e-3)
+    assert cpu1["iterations_per_us"] == pytest.approx(10.0)  # over the 999.3 ms not lost
+    assert out["cpus"]["0"]["iterations_per_us"] == pytest.approx(9_993_000 / 999_300, abs=1e-3)
 
 
 def test_nothing_spun_gives_no_rates() -> None:
@@ -118,6 +121,7 @@ def test_the_spinner_sees_a_cpu_taken_from_it() -> None:
     cpu0 = out["cpus"]["0"]
     assert cpu0["spun_s"] == pytest.approx(1.5, abs=0.3)
     assert cpu0["max_us"] >= 2000
+    assert cpu0["iterations_per_us"] > 0.5  # a Python clock-read loop does ~5-15 per µs
     assert cpu0["per_minute_ge_us"]["2000"] >= 5 * 40  # ≥ 5 a second of the ~19 (generous)
     assert out["stalled_period_rate"] >= 0.02  # ≥ 3 periods per stall, ~19 a second: ~6 %
 
