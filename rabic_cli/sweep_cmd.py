@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,6 +35,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(ns: argparse.Namespace) -> int:
     """Entry point of `rabic sweep`."""
     from rabic_scenarios.sweep.driver import SweepConfig, run_sweep
+
+    # Ctrl-C or SIGINT stops the sweep and prints how to resume (KeyboardInterrupt in the
+    # driver). Python raises it only if SIGINT was not ignored when it started, and a shell
+    # starts a script's background jobs (`rabic sweep ... &`) with SIGINT ignored: such a
+    # sweep then ran to the end on `kill -INT`, unlike every other rabic command.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
     return run_sweep(
         SweepConfig(

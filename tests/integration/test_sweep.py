@@ -233,7 +233,10 @@ def test_sigint_then_resume_runs_only_what_is_left(tmp_path: Path) -> None:
     out = tmp_path / "sw"
     args = ["B.3", "--set", "scene.red_box_mass_kg=[4, 8, 12, 16, 20]", "--set", "duration=[1.3]"]
     args += ["--metrics-only", "--out", str(out), "--workers", "1"]
-    proc = Child("sweep", rabic_argv("sweep", *args), tmp_path / "sweep.log").start()
+    # started as a shell starts a background job (`rabic sweep ... &`): with SIGINT ignored,
+    # which Python keeps unless the program installs its own handler
+    ignoring_sigint = ["/bin/sh", "-c", 'trap "" INT; exec "$0" "$@"']
+    proc = Child("sweep", [*ignoring_sigint, *rabic_argv("sweep", *args)], tmp_path / "sweep.log").start()
     try:
         wait_for(lambda: list(out.glob("runs/*/metrics.json")), 300, "the first run's metrics")
         proc.signal(signal.SIGINT)
