@@ -340,10 +340,13 @@ def test_rabic_record_writes_the_foxglove_channels_and_replay_still_works(
     spawn("controller", "controller", "--robot", "fr3", "--hub", hub)
     telemetry = Collector(lambda b: b)
     _tsub = zsession.declare_subscriber(RobotKeys.for_robot("fr3").telemetry, telemetry)
+    # 4 s as this session sees them: the recorder, another session, starts receiving the new
+    # emulator's states up to ~1 s later (0.05-0.6 s here when quiet; 1134 states recorded
+    # of a 2 s wait once in a clean-clone run), and the file must hold > 1.5 s of them
     wait_for(
-        lambda: len(monitor.snapshot()) >= 100 and len(telemetry.snapshot()) >= 50,
+        lambda: len(monitor.snapshot()) >= 200 and len(telemetry.snapshot()) >= 50,
         90.0,
-        "2 s of monitored states and 1 s of telemetry",
+        "4 s of monitored states and 1 s of telemetry",
     )
     rec.signal(signal.SIGINT)
     assert rec.popen.wait(timeout=120) == 0, rec.output()[-2000:]
