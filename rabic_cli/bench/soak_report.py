@@ -83,15 +83,26 @@ def rss_growth(rows: list[dict[str, Any]], warmup_s: float) -> dict[str, float |
 
 
 def page_memory_change(rows: list[dict[str, Any]], warmup_s: float) -> dict[str, Any] | None:
-    """The page's JavaScript heap [MB] and DOM element count at the first row ending after
-    ``warmup_s`` and at the last row (None: no browser, or fewer than two readings)."""
+    """The page's JavaScript heap [MB], its lowest reading in the first and in the last third
+    of the rows after ``warmup_s``, and its DOM element count at the first and the last row
+    (None: no browser, or fewer than three readings).
+
+    The lowest, not the first and last: even after a forced collection the readings fall in
+    two bands (~20 and ~36 MB, row to row, in a 15-minute soak), and a leak raises the floor.
+    """
     seen = [r["page_memory"] for r in rows if r["t_end_s"] >= warmup_s - 1e-6 and r.get("page_memory")]
-    if len(seen) < 2:
+    n = len(seen) // 3
+    if n == 0:
         return None
-    first, last = seen[0], seen[-1]
+    heaps = [m["js_heap_MB"] for m in seen]
+
+    def floor(part: list[float | None]) -> float | None:
+        known = [h for h in part if h is not None]
+        return min(known) if known else None
+
     return {
-        "js_heap_MB": [first["js_heap_MB"], last["js_heap_MB"]],
-        "dom_nodes": [first["dom_nodes"], last["dom_nodes"]],
+        "js_heap_MB": [floor(heaps[:n]), floor(heaps[-n:])],
+        "dom_nodes": [seen[0]["dom_nodes"], seen[-1]["dom_nodes"]],
     }
 
 
@@ -170,8 +181,8 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
     if page:
         heap, nodes = page["js_heap_MB"], page["dom_nodes"]
         lines.append(
-            f"page after {s['rss_growth_after_s']:.0f} s: JS heap {_fmt(heap[0], '.1f')} → "
-            f"{_fmt(heap[1], '.1f')} MB, DOM elements {nodes[0]} → {nodes[1]} (the browser's RSS is above)"
+            f"page after {s['rss_growth_after_s']:.0f} s: JS heap floor (first / last third) "
+            f"{_fmt(heap[0], '.1f')} → {_fmt(heap[1], '.1f')} MB, DOM elements {nodes[0]} → {nodes[1]}"
         )
     stalls = s.get("machine_stalls")
     if stalls:
