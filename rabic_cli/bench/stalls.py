@@ -194,11 +194,15 @@ def _collect(procs: Mapping[int, subprocess.Popen[str]], timeout_s: float) -> di
                 raise RuntimeError(f"stall process on CPU {cpu} failed ({p.returncode}): {err.strip()}")
             results[cpu] = json.loads(out)
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        _kill(procs)
     return results
+
+
+def _kill(procs: Mapping[int, subprocess.Popen[str]]) -> None:
+    for p in procs.values():
+        if p.poll() is None:
+            p.kill()
+            p.wait()
 
 
 def _gaps(r: Mapping[str, Any]) -> list[tuple[int, int]]:
@@ -272,10 +276,7 @@ class Observers:
 
     def close(self) -> None:
         """Kill observers still running (after an error)."""
-        for p in self._procs.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        _kill(self._procs)
 
 
 def miss_coincidence(miss_ns: Sequence[int], seen: Observed, period_ns: int = PERIOD_NS) -> dict[str, Any]:
@@ -288,7 +289,7 @@ def miss_coincidence(miss_ns: Sequence[int], seen: Observed, period_ns: int = PE
     inside = [m for m in miss_ns if t0 + period_ns <= m <= t1]
     # a stall [a, b] overlaps the miss's cycle [m - period, m] if a <= m and b >= m - period
     matched = sum(1 for m in inside if any(a <= m and b >= m - period_ns for a, b in intervals))
-    periods = len({k for a, b in intervals for k in range(a // period_ns, b // period_ns + 1)})
+    periods = len(stalled_periods(((a, b - a) for a, b in intervals), 0, period_ns))
     return {
         "rt": seen.rt,
         "late_us": LATE_NS / 1000,
