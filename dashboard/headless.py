@@ -19,13 +19,14 @@ software WebGL): the soak samples the browser's RSS and these side by side.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import signal
 import sys
 import threading
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from rabic_contract.errors import RabicError
 
@@ -65,6 +66,65 @@ MEMORY_ARGS = ("--enable-precise-memory-info", "--js-flags=--expose-gc")
 PAGE_MEMORY_LINE = "page memory"
 PAGE_MEMORY_RX = re.compile(PAGE_MEMORY_LINE + r": js_heap_MB (\S+) dom_nodes (\d+)")
 """What ``--memory-every`` prints, and how a reader finds it again."""
+
+
+PLOTS_JS = """() => Object.values((window.__viserTestpoints || {}).uplots || {}).map((u) => {
+  const c = u.chart;
+  const el = c.root.querySelector('.u-title');
+  const x = c.data[0] || [];
+  let finite = 0;
+  for (let s = 1; s < c.data.length; s++) for (const v of c.data[s]) if (Number.isFinite(v)) finite++;
+  const cv = c.ctx.canvas;
+  let drawn = 0;
+  if (cv.width > 0 && cv.height > 0) {
+    const d = c.ctx.getImageData(0, 0, cv.width, cv.height).data;
+    for (let i = 0; i < d.length; i += 4) {
+      const hi = Math.max(d[i], d[i + 1], d[i + 2]), lo = Math.min(d[i], d[i + 1], d[i + 2]);
+      if (d[i + 3] > 128 && hi - lo > 80) drawn++;
+    }
+  }
+  return {title: el ? el.textContent : '', shown: c.root.offsetParent !== null, points: x.length,
+          finite, x_last: x.length ? x[x.length - 1] : null, drawn_px: drawn};
+})"""
+"""Every uPlot chart of the page (viser's ``__viserTestpoints.uplots``): its title, whether
+it is on screen (its tab open), its points, finite values, newest time, and the pixels its
+canvas has in colour. The series are drawn in the palette's colours; grid, axes and text
+are grey, so a chart that shows nothing has none."""
+PLOTS_ADVANCE_MS = 2000
+"""At the end the charts are read twice this far apart [ms]: each on screen must advance."""
+END_PLOTS_LINE = "browser plots at the end"
+END_PLOTS_RX = re.compile(END_PLOTS_LINE + r": shown (\d+) live (\d+) stuck (\[.*\])")
+
+
+def plots_line(first: list[dict[str, Any]], second: list[dict[str, Any]]) -> str:
+    """One :data:`END_PLOTS_LINE` from two :data:`PLOTS_JS` readings: of the charts on screen
+    in ``second``, how many are live (points, finite values, colour on the canvas, and a newer
+    time than in ``first``) and the titles of the others."""
+    before = {p["title"]: p["x_last"] for p in first}
+    shown = [p for p in second if p["shown"]]
+    stuck = []
+    for p in shown:
+        prev = before.get(p["title"])
+        advanced = p["x_last"] is not None and (prev is None or p["x_last"] > prev)
+        if not (p["points"] >= 2 and p["finite"] > 0 and p["drawn_px"] > 0 and advanced):
+            stuck.append(p["title"])
+    titles = json.dumps(stuck, ensure_ascii=False)
+    return f"{END_PLOTS_LINE}: shown {len(shown)} live {len(shown) - len(stuck)} stuck {titles}"
+
+
+def plots_at_end(output: str) -> dict[str, Any] | None:
+    """The :data:`END_PLOTS_LINE` in a browser's ``output``, parsed (None: none)."""
+    m = END_PLOTS_RX.search(output)
+    if m is None:
+        return None
+    return {"shown": int(m.group(1)), "live": int(m.group(2)), "stuck": json.loads(m.group(3))}
+
+
+def page_plots_line(page: Page) -> str:
+    """:func:`plots_line` for ``page`` now (takes :data:`PLOTS_ADVANCE_MS`)."""
+    first = page.evaluate(PLOTS_JS)
+    page.wait_for_timeout(PLOTS_ADVANCE_MS)
+    return plots_line(first, page.evaluate(PLOTS_JS))
 
 
 class BrowserMissing(RabicError, FileNotFoundError):
@@ -131,7 +191,8 @@ def browse(
 
     Prints :data:`READY_LINE` once the page shows the robot and the controller live; with
     ``screenshot``, at the end whether it still does (:data:`END_LIVE_LINE` or
-    :data:`END_DEAD_LINE`) and a PNG of the page to that file; with ``memory_every_s``, a
+    :data:`END_DEAD_LINE`: the status banner), whether its charts still draw and advance
+    (:data:`END_PLOTS_LINE`) and a PNG of the page to that file; with ``memory_every_s``, a
     :data:`PAGE_MEMORY_LINE` that often from then on.
     """
     from playwright.sync_api import sync_playwright
@@ -150,6 +211,7 @@ def browse(
             if screenshot:
                 live = bool(page.evaluate(LIVE_JS))
                 print(END_LIVE_LINE if live else END_DEAD_LINE, flush=True)
+                print(page_plots_line(page), flush=True)
                 page.screenshot(path=screenshot)
         finally:
             browser.close()
@@ -161,7 +223,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m dashboard.headless", description=__doc__.split("\n\n")[0])
     p.add_argument("url")
     p.add_argument("--seconds", type=float, help="close after this long (default: until SIGTERM)")
-    p.add_argument("--screenshot", help="at the end: say whether the page is still live, save it here")
+    p.add_argument(
+        "--screenshot", help="at the end: say whether the page and its charts are still live, save it here"
+    )
     p.add_argument("--memory-every", type=float, metavar="S", help="print the page's memory every S seconds")
     ns = p.parse_args(argv)
     if ns.memory_every is not None and not ns.memory_every > 0:

@@ -37,7 +37,7 @@ from typing import Any
 
 import zenoh
 
-from dashboard.headless import END_DEAD_LINE, END_LIVE_LINE, last_page_memory
+from dashboard.headless import END_DEAD_LINE, END_LIVE_LINE, last_page_memory, plots_at_end
 from rabic_cli.bench.results import LoopBenchConfig, loop_children, write_json
 from rabic_cli.bench.soak_report import goals, row_line, summarize, summary_lines, write_figure
 from rabic_cli.bench.soak_watch import EstimatePeaks, HealthTally, ProcessSampler, RecordingTail, SeqCount
@@ -465,6 +465,10 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
     if browser is not None:
         out = browser.output()
         page_live = True if END_LIVE_LINE in out else False if END_DEAD_LINE in out else None
+        plots = plots_at_end(out)
+        summary["page_plots_at_end"] = plots
+        if page_live and plots is not None:  # the banner says live: so must every chart on screen
+            page_live = plots["shown"] > 0 and plots["live"] == plots["shown"]
         summary["page_screenshot"] = str(cfg.screenshot_path) if cfg.screenshot_path.exists() else None
     checks = goals(summary, recording, page_live)
     print("\n".join(["", *summary_lines(summary, recording, checks)]), flush=True)

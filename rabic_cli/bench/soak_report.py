@@ -144,7 +144,10 @@ def summarize(rows: list[dict[str, Any]], warmup_s: float) -> dict[str, Any]:
 def goals(
     summary: dict[str, Any], recording: dict[str, Any] | None, page_live: bool | None
 ) -> dict[str, Any]:
-    """The issue's goals for a soak, each True/False (None: not measured in this run)."""
+    """The issue's goals for a soak, each True/False (None: not measured in this run).
+
+    ``page_live``: at the end the page's banner said robot and controller live and every
+    chart on screen still drew and advanced (``dashboard.headless.END_PLOTS_LINE``)."""
     growth = [g for g in summary["rss_growth_MB"].values() if g is not None]
     drifts = [summary[k]["worst_ratio"] for k in ("phi_drift", "psi_drift") if summary[k] is not None]
     drifts = [d for d in drifts if d is not None]
@@ -184,6 +187,11 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
             f"page after {s['rss_growth_after_s']:.0f} s: JS heap floor (first / last third) "
             f"{_fmt(heap[0], '.1f')} → {_fmt(heap[1], '.1f')} MB, DOM elements {nodes[0]} → {nodes[1]}"
         )
+    plots = s.get("page_plots_at_end")
+    if plots:
+        stuck = ", ".join(plots["stuck"]) or "none"
+        shown = f"{plots['live']} of {plots['shown']} on screen"
+        lines.append(f"page's charts at the end: {shown} drawing and advancing (stuck: {stuck})")
     stalls = s.get("machine_stalls")
     if stalls:
         brackets = " / ".join(f"{when} {_percent(m['stalled_period_rate'])}" for when, m in stalls.items())

@@ -18,7 +18,7 @@ import pytest
 import zenoh
 from playwright.sync_api import Page
 
-from dashboard.headless import last_page_memory, page_memory_line
+from dashboard.headless import last_page_memory, page_memory_line, page_plots_line, plots_at_end
 from rabic_contract.codec import decode_state, decode_telemetry
 from rabic_contract.keys import RobotKeys
 from rabic_contract.robot import MODE_ESTOP, MODE_IDLE, MODE_MOVE
@@ -218,6 +218,10 @@ def test_plots_advance_and_match_telemetry(
         assert [e_d["data"][1 + j][i] for j in range(m.dof)] == pytest.approx(want, abs=1e-6)
         checked += 1
     assert checked >= 5
+    # what the soak checks at the end: every chart on screen draws and advances
+    plots = plots_at_end(page_plots_line(page))
+    assert plots is not None and plots["shown"] >= 2, plots
+    assert plots["live"] == plots["shown"], plots
 
 
 def _modes_after(states: Collector, t_ns: int) -> list[tuple[str, bool]]:
@@ -292,6 +296,10 @@ def test_killing_the_controller_shows_stale(start_stack: Callable[..., Stack], p
     )
     assert len(banners) >= 2 and set(banners) == {"stale"}, banners  # on top of every panel
     assert status(page)["robot"] == "live"
+    # the tracking charts (telemetry) stop; the soak's end check must say so
+    plots = plots_at_end(page_plots_line(page))
+    assert plots is not None, "no charts on the page"
+    assert {"θr − θ [mrad]", "θd − θ [mrad]"} <= set(plots["stuck"]), plots
 
 
 def test_robot_selector_lists_discovered_robots(

@@ -39,3 +39,41 @@ def test_the_soak_reports_the_page_heap_floor_of_the_first_and_last_third() -> N
     out = page_memory_change(leaking, 60.0)
     assert out is not None and out["js_heap_MB"] == [20.0, 30.0] and out["dom_nodes"] == [1225, 1239]
     assert page_memory_change(rows[:2], 60.0) is None
+
+
+def _chart(title: str, x_last: float | None, *, shown: bool = True, drawn_px: int = 900) -> dict[str, object]:
+    return {
+        "title": title,
+        "shown": shown,
+        "points": 0 if x_last is None else 500,
+        "finite": 0 if x_last is None else 3500,
+        "x_last": x_last,
+        "drawn_px": drawn_px,
+    }
+
+
+def test_charts_that_advance_and_draw_are_live_the_others_stuck() -> None:
+    from dashboard.headless import plots_at_end, plots_line
+
+    first = [
+        _chart("θr − θ [mrad]", 1801.8),
+        _chart("round trip [µs]", 1801.8),
+        _chart("φ̂", 10.0, shown=False),
+    ]
+    second = [
+        _chart("θr − θ [mrad]", 1802.6, drawn_px=0),  # new data, nothing on the canvas
+        _chart("round trip [µs]", 1801.8),  # drawn, but frozen
+        _chart("φ̂", 10.0, shown=False),  # a closed tab: not counted
+        _chart("contact force [N]", 1803.0),
+    ]
+    line = plots_line(first, second)
+    assert plots_at_end("noise\n" + line + "\n") == {
+        "shown": 3,
+        "live": 1,
+        "stuck": ["θr − θ [mrad]", "round trip [µs]"],
+    }
+    live = plots_line(first, [_chart("θr − θ [mrad]", 1802.6), _chart("round trip [µs]", 1802.5)])
+    assert plots_at_end(live) == {"shown": 2, "live": 2, "stuck": []}
+    empty = plots_line([], [_chart("empty", None)])
+    assert plots_at_end(empty) == {"shown": 1, "live": 0, "stuck": ["empty"]}
+    assert plots_at_end("browser page still live at the end\n") is None
