@@ -84,12 +84,14 @@ PLOTS_JS = """() => Object.values((window.__viserTestpoints || {}).uplots || {})
     }
   }
   return {title: el ? el.textContent : '', shown: c.root.offsetParent !== null, points: x.length,
-          finite, x_last: x.length ? x[x.length - 1] : null, drawn_px: drawn};
+          finite, x_first: x.length ? x[0] : null, x_last: x.length ? x[x.length - 1] : null,
+          scale_x: [c.scales.x.min, c.scales.x.max], created: u.createCount, drawn_px: drawn};
 })"""
 """Every uPlot chart of the page (viser's ``__viserTestpoints.uplots``): its title, whether
-it is on screen (its tab open), its points, finite values, newest time, and the pixels its
-canvas has in colour. The series are drawn in the palette's colours; grid, axes and text
-are grey, so a chart that shows nothing has none."""
+it is on screen (its tab open), its points, finite values, oldest and newest time, its x
+scale, how often viser created it, and the pixels its canvas has in colour. The series are
+drawn in the palette's colours; grid, axes and text are grey, so a chart that shows nothing
+has none."""
 PLOTS_ADVANCE_MS = 2000
 """At the end the charts are read twice this far apart [ms]: each on screen must advance."""
 END_PLOTS_LINE = "browser plots at the end"
@@ -112,6 +114,19 @@ def plots_line(first: list[dict[str, Any]], second: list[dict[str, Any]]) -> str
     return f"{END_PLOTS_LINE}: shown {len(shown)} live {len(shown) - len(stuck)} stuck {titles}"
 
 
+def stuck_chart_lines(first: list[dict[str, Any]], second: list[dict[str, Any]]) -> list[str]:
+    """For each chart :func:`plots_line` calls stuck, one line with what the page holds for it
+    (its data's time span against its x scale: where the cause is to be looked for)."""
+    stuck = set(json.loads(plots_line(first, second).split(" stuck ", 1)[1]))
+    return [
+        f"{END_PLOTS_LINE}, stuck: {p['title']}: points {p['points']} finite {p['finite']} "
+        f"drawn_px {p['drawn_px']} data x {p.get('x_first')}..{p['x_last']} "
+        f"scale x {p.get('scale_x')} created {p.get('created')}"
+        for p in second
+        if p["shown"] and p["title"] in stuck
+    ]
+
+
 def plots_at_end(output: str) -> dict[str, Any] | None:
     """The :data:`END_PLOTS_LINE` in a browser's ``output``, parsed (None: none)."""
     m = END_PLOTS_RX.search(output)
@@ -121,10 +136,12 @@ def plots_at_end(output: str) -> dict[str, Any] | None:
 
 
 def page_plots_line(page: Page) -> str:
-    """:func:`plots_line` for ``page`` now (takes :data:`PLOTS_ADVANCE_MS`)."""
+    """:func:`plots_line` for ``page`` now, then the :func:`stuck_chart_lines` (takes
+    :data:`PLOTS_ADVANCE_MS`)."""
     first = page.evaluate(PLOTS_JS)
     page.wait_for_timeout(PLOTS_ADVANCE_MS)
-    return plots_line(first, page.evaluate(PLOTS_JS))
+    second = page.evaluate(PLOTS_JS)
+    return "\n".join([plots_line(first, second), *stuck_chart_lines(first, second)])
 
 
 class BrowserMissing(RabicError, FileNotFoundError):

@@ -95,6 +95,13 @@ class TimePlot:
         last = float(t[-1]) if k else math.nan
         if k == self._len and (last == self._last_t or (k == 0 and self._len == 0)):
             return False
+        if k == 0:
+            # Cleared as one row of NaN at the last time shown, never as empty arrays: viser's
+            # chart keeps its x range relative to the data's span, and an empty push (no
+            # span: ±inf) makes that range NaN for good (the chart then draws nothing, whatever
+            # comes after; the round-trip chart did so after a robot switch in 1 of 6 runs).
+            t = np.array([self._last_t if math.isfinite(self._last_t) else 0.0])
+            values = np.full((1, values.shape[1]), math.nan)
         self._len, self._last_t = k, last
         y = values * self.scale if self.scale != 1.0 else values
         self.handle.data = (t, *(np.ascontiguousarray(y[:, j]) for j in range(y.shape[1])))

@@ -330,3 +330,11 @@ def test_robot_selector_lists_discovered_robots(
         "the banner to show robot fr3-b",
         poll_s=0.1,
     )
+
+    # the round-trip chart, kept across the switch, follows fr3-b's health (no controller
+    # here: the telemetry charts have nothing to show)
+    def round_trip_live() -> dict[str, Any] | None:
+        plots = plots_at_end(page_plots_line(page))
+        return plots if plots is not None and "round trip [µs]" not in plots["stuck"] else None
+
+    wait_for(round_trip_live, PAGE_TIMEOUT_S, "the round-trip chart live after the switch", poll_s=0.5)

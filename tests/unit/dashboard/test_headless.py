@@ -53,7 +53,7 @@ def _chart(title: str, x_last: float | None, *, shown: bool = True, drawn_px: in
 
 
 def test_charts_that_advance_and_draw_are_live_the_others_stuck() -> None:
-    from dashboard.headless import plots_at_end, plots_line
+    from dashboard.headless import plots_at_end, plots_line, stuck_chart_lines
 
     first = [
         _chart("θr − θ [mrad]", 1801.8),
@@ -77,3 +77,8 @@ def test_charts_that_advance_and_draw_are_live_the_others_stuck() -> None:
     empty = plots_line([], [_chart("empty", None)])
     assert plots_at_end(empty) == {"shown": 1, "live": 0, "stuck": ["empty"]}
     assert plots_at_end("browser page still live at the end\n") is None
+    # and, for each stuck chart, what the page holds for it
+    details = stuck_chart_lines(first, second)
+    assert len(details) == 2 and details[0].startswith("browser plots at the end, stuck: θr − θ [mrad]:")
+    assert "drawn_px 0" in details[0] and "data x None..1802.6" in details[0]
+    assert plots_at_end("\n".join(details)) is None  # not taken for the summary line
