@@ -16,6 +16,7 @@ The byte layout is specified in ``docs/protocol.md``.
 from __future__ import annotations
 
 import math
+import threading
 from typing import Final
 
 import numpy as np
@@ -114,24 +115,31 @@ class RejectCounter:
 
     Receivers feed it the :class:`DecodeError` of every rejected message, and may add
     their own reasons (the robot counts ``"lease"`` for commands from a non-holder).
+    Thread-safe: a receiver counts on several threads at once (the robot: commands on
+    Zenoh's network thread, control puts and queries on Python threads of their own), and
+    ``counts[key] = counts.get(key, 0) + 1`` unlocked loses counts when the interpreter
+    switches threads inside it. Only rejections take the lock: the good path never does.
 
     Attributes:
-        counts: rejections per reason (only reasons seen so far).
+        counts: rejections per reason (only reasons seen so far); read it from one thread
+            only once the others are done, else use :meth:`snapshot`.
         total: all rejections.
     """
 
-    __slots__ = ("counts", "total")
+    __slots__ = ("_lock", "counts", "total")
 
     def __init__(self) -> None:
         """An empty counter."""
+        self._lock = threading.Lock()
         self.counts: dict[str, int] = {}
         self.total = 0
 
     def add(self, reason: str | DecodeError) -> None:
         """Count one rejection, given its reason or the decode error itself."""
         key = reason.reason if isinstance(reason, DecodeError) else reason
-        self.counts[key] = self.counts.get(key, 0) + 1
-        self.total += 1
+        with self._lock:
+            self.counts[key] = self.counts.get(key, 0) + 1
+            self.total += 1
 
     def __getitem__(self, reason: str) -> int:
         """Rejections for ``reason`` (0 if never seen)."""
@@ -139,12 +147,14 @@ class RejectCounter:
 
     def snapshot(self) -> dict[str, int]:
         """A copy of :attr:`counts` (e.g. for a health message)."""
-        return dict(self.counts)
+        with self._lock:
+            return dict(self.counts)
 
     def clear(self) -> None:
         """Reset every count to zero."""
-        self.counts.clear()
-        self.total = 0
+        with self._lock:
+            self.counts.clear()
+            self.total = 0
 
 
 # ---------------------------------------------------------------- state

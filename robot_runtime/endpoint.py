@@ -169,7 +169,8 @@ class RobotEndpoint:
             return
         if not self.lease.accepts(cmd.controller_id, t_rx):
             if self.lease.just_released(cmd.controller_id, t_rx):
-                mon.stale += 1  # in flight while its sender released the lease: late, not foreign
+                with self._lock:  # commands of two links may arrive on two threads at once
+                    mon.stale += 1  # in flight while its sender released the lease: late, not foreign
                 return
             mon.rejected.add(REJECT_LEASE)
             self._rlog.warning(

@@ -163,6 +163,7 @@ class Fuzzer:
     genuine: list[bytes] = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
     queries: list[object] = field(default_factory=list)
+    rejected: dict[str, int] = field(default_factory=dict)  # as the robot's last health has it
 
     def on_state(self, sample: zenoh.Sample) -> None:
         seq = msgpack.unpackb(sample.payload.to_bytes())["seq"]
@@ -171,10 +172,23 @@ class Fuzzer:
 
     def on_command(self, sample: zenoh.Sample) -> None:
         data = sample.payload.to_bytes()
-        m = msgpack.unpackb(data)
-        if m.get("controller_id") == HOLDER and m.get("seq", FUZZ_SEQ) < FUZZ_SEQ:
+        try:  # the fuzz's own commands come back here too, most of them undecodable
+            cmd = decode_command(data, DOF)
+        except DecodeError:
+            return
+        if cmd.controller_id == HOLDER and cmd.seq < FUZZ_SEQ:
             with self.lock:
                 self.genuine.append(data)
+
+    def on_health(self, sample: zenoh.Sample) -> None:
+        rejected = decode_health(sample.payload.to_bytes()).rejected
+        with self.lock:
+            self.rejected = {k: v for k, v in rejected.items() if v}
+
+    def taken_in(self) -> bool:
+        """Whether the robot's health counts every rejection the decoders predict."""
+        with self.lock:
+            return self.rejected == {k: v for k, v in self.expected.items() if v}
 
     def _count_command(self, kind: str, payload: bytes) -> None:
         try:
@@ -265,13 +279,20 @@ def _lockstep(spawn: Spawn, tmp: Path, tag: str, fuzz: bool) -> tuple[Fuzzer | N
             subs = [
                 session.declare_subscriber(KEYS.state, cb(fuzzer.on_state, indirect=False)),
                 session.declare_subscriber(KEYS.command, cb(fuzzer.on_command, indirect=False)),
+                session.declare_subscriber(KEYS.health, cb(fuzzer.on_health, indirect=False)),
             ]
             f = fuzzer
             wait_for(lambda: f.newest >= 200 and f.genuine, 60.0, "the lock-step exchange under way")
             fuzzer.run(bursts=200, per_burst=20)
             end_of_fuzz = fuzzer.newest
-            # the robot still runs and has had time to take in the whole fuzz
+            # the robot still runs and takes in the whole fuzz: its control messages wait
+            # their turn for a Python thread of the robot's, so this session stays until
+            # the robot's health (10 Hz) counts every rejection predicted, or the robot ends
             wait_for(lambda: f.newest >= end_of_fuzz + 300, 30.0, "300 more steps after the fuzz")
+            deadline = time.monotonic() + 30.0
+            while not f.taken_in() and f.newest < STEPS - 100 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            print(f"fuzz: ended at step {end_of_fuzz}, all counted {f.taken_in()} at step {f.newest}")
             for sub in subs:
                 sub.undeclare()
         assert fuzzer.newest < STEPS, "the fuzz ran while the robot ran"

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
+import threading
 from typing import Any
 
 import msgpack
@@ -263,6 +265,37 @@ def test_reject_counter_counts_by_reason_and_total() -> None:
     assert counter.total == 0
     assert not counter.counts
     assert snap["malformed"] == 2
+
+
+def test_reject_counter_loses_no_count_across_threads() -> None:
+    """The robot counts rejections on three threads at once (commands on Zenoh's network
+    thread, control puts and control queries each on a Python thread of their own): a
+    fuzz run in CI lost 2 of ~1 000 "range" counts to unlocked read-add-writes. Here the
+    interpreter switches threads every microsecond, inside the increment if it can."""
+    counter = codec.RejectCounter()
+    threads, per_thread = 4, 20_000
+    start = threading.Barrier(threads)
+
+    def hammer(i: int) -> None:
+        start.wait()
+        for _ in range(per_thread):
+            counter.add("range" if i % 2 else DecodeError("range", "shared reason"))
+            counter.add(f"own-{i}")
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        workers = [threading.Thread(target=hammer, args=(i,)) for i in range(threads)]
+        for w in workers:
+            w.start()
+        for w in workers:
+            w.join(timeout=60)
+    finally:
+        sys.setswitchinterval(interval)
+    assert not any(w.is_alive() for w in workers)
+    assert counter["range"] == threads * per_thread
+    assert all(counter[f"own-{i}"] == per_thread for i in range(threads))
+    assert counter.total == 2 * threads * per_thread
 
 
 def test_hot_path_codec_is_not_grossly_slow() -> None:
