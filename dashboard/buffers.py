@@ -73,11 +73,6 @@ class SeriesBuffer:
         with self._lock:
             return float(self._t[(self._count - 1) % self.capacity]) if self._count else -math.inf
 
-    def clear(self) -> None:
-        """Drop every row."""
-        with self._lock:
-            self._count = 0
-
     def append(self, t: float, rows: Mapping[str, ArrayLike]) -> bool:
         """Add one row.
 

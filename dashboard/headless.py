@@ -26,6 +26,7 @@ import signal
 import sys
 import threading
 import time
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from rabic_contract.errors import RabicError
@@ -98,32 +99,38 @@ END_PLOTS_LINE = "browser plots at the end"
 END_PLOTS_RX = re.compile(END_PLOTS_LINE + r": shown (\d+) live (\d+) stuck (\[.*\])")
 
 
-def plots_line(first: list[dict[str, Any]], second: list[dict[str, Any]]) -> str:
-    """One :data:`END_PLOTS_LINE` from two :data:`PLOTS_JS` readings: of the charts on screen
-    in ``second``, how many are live (points, finite values, colour on the canvas, and a newer
-    time than in ``first``) and the titles of the others."""
+def _stuck(first: list[dict[str, Any]], second: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The charts on screen in ``second`` that are not live: fewer than two points, no finite
+    value, no colour on the canvas, or no newer time than in ``first``."""
     before = {p["title"]: p["x_last"] for p in first}
-    shown = [p for p in second if p["shown"]]
     stuck = []
-    for p in shown:
+    for p in second:
+        if not p["shown"]:
+            continue
         prev = before.get(p["title"])
         advanced = p["x_last"] is not None and (prev is None or p["x_last"] > prev)
         if not (p["points"] >= 2 and p["finite"] > 0 and p["drawn_px"] > 0 and advanced):
-            stuck.append(p["title"])
-    titles = json.dumps(stuck, ensure_ascii=False)
-    return f"{END_PLOTS_LINE}: shown {len(shown)} live {len(shown) - len(stuck)} stuck {titles}"
+            stuck.append(p)
+    return stuck
+
+
+def plots_line(first: list[dict[str, Any]], second: list[dict[str, Any]]) -> str:
+    """One :data:`END_PLOTS_LINE` from two :data:`PLOTS_JS` readings: of the charts on screen
+    in ``second``, how many are live and the titles of the others (:func:`_stuck`)."""
+    shown = sum(1 for p in second if p["shown"])
+    stuck = _stuck(first, second)
+    titles = json.dumps([p["title"] for p in stuck], ensure_ascii=False)
+    return f"{END_PLOTS_LINE}: shown {shown} live {shown - len(stuck)} stuck {titles}"
 
 
 def stuck_chart_lines(first: list[dict[str, Any]], second: list[dict[str, Any]]) -> list[str]:
     """For each chart :func:`plots_line` calls stuck, one line with what the page holds for it
     (its data's time span against its x scale: where the cause is to be looked for)."""
-    stuck = set(json.loads(plots_line(first, second).split(" stuck ", 1)[1]))
     return [
         f"{END_PLOTS_LINE}, stuck: {p['title']}: points {p['points']} finite {p['finite']} "
         f"drawn_px {p['drawn_px']} data x {p.get('x_first')}..{p['x_last']} "
         f"scale x {p.get('scale_x')} created {p.get('created')}"
-        for p in second
-        if p["shown"] and p["title"] in stuck
+        for p in _stuck(first, second)
     ]
 
 
@@ -161,6 +168,36 @@ def require_chromium() -> str:
     return CHROMIUM
 
 
+PLOTS_WATCH_LINE = "browser plots stuck"
+
+
+@dataclass
+class PlotsWatch:
+    """The charts read with each memory reading (:data:`PLOTS_JS`): when the set of stuck
+    charts changes against the reading before, a :data:`PLOTS_WATCH_LINE` with the time
+    since the first reading and the :func:`stuck_chart_lines`, so a soak's log says when a
+    chart stopped, and how it looked then, not only that it had by the end."""
+
+    previous: list[dict[str, Any]] | None = None
+    stuck: list[str] = field(default_factory=list)
+    t0: float | None = None
+
+    def check(self, plots: list[dict[str, Any]], now: float) -> list[str]:
+        """Lines to print for this reading (none while nothing changes)."""
+        if self.previous is None or self.t0 is None:
+            self.previous, self.t0 = plots, now
+            return []
+        titles = [p["title"] for p in _stuck(self.previous, plots)]
+        lines = []
+        if titles != self.stuck:
+            age = f"{now - self.t0:.0f} s"
+            lines = [f"{PLOTS_WATCH_LINE} after {age}: {json.dumps(titles, ensure_ascii=False)}"]
+            lines += stuck_chart_lines(self.previous, plots)
+            self.stuck = titles
+        self.previous = plots
+        return lines
+
+
 PUMP_MS = 1000
 """While the page stays open, Playwright's connection is served this often [ms]."""
 
@@ -191,9 +228,12 @@ def _keep_open(
     came within the 60 s the soak gives the browser to stop."""
     deadline = None if seconds is None else time.monotonic() + seconds
     next_memory = time.monotonic() if memory_every_s else None
+    watch = PlotsWatch()
     while not stop.is_set():
         if next_memory is not None and memory_every_s and time.monotonic() >= next_memory:
             print(page_memory_line(page), flush=True)
+            for line in watch.check(page.evaluate(PLOTS_JS), time.monotonic()):
+                print(line, flush=True)
             next_memory += memory_every_s
         left_ms = PUMP_MS if deadline is None else min(PUMP_MS, (deadline - time.monotonic()) * 1e3)
         if left_ms <= 0:
@@ -210,7 +250,8 @@ def browse(
     ``screenshot``, at the end whether it still does (:data:`END_LIVE_LINE` or
     :data:`END_DEAD_LINE`: the status banner), whether its charts still draw and advance
     (:data:`END_PLOTS_LINE`) and a PNG of the page to that file; with ``memory_every_s``, a
-    :data:`PAGE_MEMORY_LINE` that often from then on.
+    :data:`PAGE_MEMORY_LINE` that often from then on, and a :data:`PLOTS_WATCH_LINE` when
+    the charts that do not advance change (:class:`PlotsWatch`).
     """
     from playwright.sync_api import sync_playwright
 

@@ -227,12 +227,6 @@ class HealthPanel:
             self.html.content = html
         _plot_from(self.rtt, feed.health, "rtt", window_s, points)
 
-    def clear(self) -> None:
-        """Back to empty (no robot)."""
-        self._last = health_html([], stale=True)
-        self.html.content = self._last
-        self.rtt.update(np.zeros(0), np.zeros((0, 2)))
-
 
 class RobotPanels:
     """The per-robot tabs: tracking error, adaptive parameters, torques."""

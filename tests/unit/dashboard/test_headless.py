@@ -82,3 +82,21 @@ def test_charts_that_advance_and_draw_are_live_the_others_stuck() -> None:
     assert len(details) == 2 and details[0].startswith("browser plots at the end, stuck: θr − θ [mrad]:")
     assert "drawn_px 0" in details[0] and "data x None..1802.6" in details[0]
     assert plots_at_end("\n".join(details)) is None  # not taken for the summary line
+
+
+def test_the_plots_watch_says_when_a_chart_stops_and_when_it_comes_back() -> None:
+    from dashboard.headless import PLOTS_WATCH_LINE, PlotsWatch
+
+    watch = PlotsWatch()
+    readings = [
+        [_chart("θr − θ [mrad]", 10.0), _chart("round trip [µs]", 10.0)],
+        [_chart("θr − θ [mrad]", 40.0), _chart("round trip [µs]", 40.0)],  # both advance: quiet
+        [_chart("θr − θ [mrad]", 40.0), _chart("round trip [µs]", 70.0)],  # one froze
+        [_chart("θr − θ [mrad]", 40.0), _chart("round trip [µs]", 100.0)],  # still: said once
+        [_chart("θr − θ [mrad]", 130.0), _chart("round trip [µs]", 130.0)],  # back
+    ]
+    out = [watch.check(r, 30.0 * i) for i, r in enumerate(readings)]
+    assert out[0] == [] and out[1] == [] and out[3] == []
+    assert out[2][0] == f'{PLOTS_WATCH_LINE} after 60 s: ["θr − θ [mrad]"]'
+    assert len(out[2]) == 2 and "data x None..40.0" in out[2][1]
+    assert out[4] == [f"{PLOTS_WATCH_LINE} after 120 s: []"]
