@@ -86,11 +86,13 @@ PLOTS_JS = """() => Object.values((window.__viserTestpoints || {}).uplots || {})
   }
   return {title: el ? el.textContent : '', shown: c.root.offsetParent !== null, points: x.length,
           finite, x_first: x.length ? x[0] : null, x_last: x.length ? x[x.length - 1] : null,
-          scale_x: [c.scales.x.min, c.scales.x.max], created: u.createCount, drawn_px: drawn};
+          scale_x: [c.scales.x.min, c.scales.x.max],
+          scale_y: c.scales.y ? [c.scales.y.min, c.scales.y.max] : null,
+          created: u.createCount, drawn_px: drawn};
 })"""
 """Every uPlot chart of the page (viser's ``__viserTestpoints.uplots``): its title, whether
 it is on screen (its tab open), its points, finite values, oldest and newest time, its x
-scale, how often viser created it, and the pixels its canvas has in colour. The series are
+and y scales, how often viser created it, and the pixels its canvas has in colour. The series are
 drawn in the palette's colours; grid, axes and text are grey, so a chart that shows nothing
 has none."""
 PLOTS_ADVANCE_MS = 2000
@@ -129,7 +131,7 @@ def stuck_chart_lines(first: list[dict[str, Any]], second: list[dict[str, Any]])
     return [
         f"{END_PLOTS_LINE}, stuck: {p['title']}: points {p['points']} finite {p['finite']} "
         f"drawn_px {p['drawn_px']} data x {p.get('x_first')}..{p['x_last']} "
-        f"scale x {p.get('scale_x')} created {p.get('created')}"
+        f"scale x {p.get('scale_x')} y {p.get('scale_y')} created {p.get('created')}"
         for p in _stuck(first, second)
     ]
 

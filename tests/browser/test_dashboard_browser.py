@@ -322,14 +322,20 @@ def test_robot_selector_lists_discovered_robots(
         return options if {"fr3", "fr3-b"} <= set(options) else []
 
     wait_for(offered, PAGE_TIMEOUT_S, "both robots in the selector", poll_s=0.3)
-    select.click()
-    page.get_by_role("option", name="fr3-b").click()
-    wait_for(
-        lambda: page.evaluate("() => document.querySelector('.rabic-status').textContent").find("fr3-b") >= 0,
-        PAGE_TIMEOUT_S,
-        "the banner to show robot fr3-b",
-        poll_s=0.1,
-    )
+
+    def choose() -> None:
+        select.click()
+        page.get_by_role("option", name="fr3-b").click()
+
+    def shows_b() -> bool:
+        if "fr3-b" in page.evaluate("() => document.querySelector('.rabic-status').textContent"):
+            return True
+        if select.input_value() != "fr3-b":  # the option's click did not take (the list was
+            choose()  # still opening): a user clicks again; the dashboard is not at fault
+        return False
+
+    choose()
+    wait_for(shows_b, PAGE_TIMEOUT_S, "the banner to show robot fr3-b", poll_s=0.2)
 
     # the round-trip chart, kept across the switch, follows fr3-b's health (no controller
     # here: the telemetry charts have nothing to show)
