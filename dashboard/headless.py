@@ -19,6 +19,7 @@ software WebGL): the soak samples the browser's RSS and these side by side.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import re
@@ -101,38 +102,44 @@ END_PLOTS_LINE = "browser plots at the end"
 END_PLOTS_RX = re.compile(END_PLOTS_LINE + r": shown (\d+) live (\d+) stuck (\[.*\])")
 
 
-def _stuck(first: list[dict[str, Any]], second: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The charts on screen in ``second`` that are not live: fewer than two points, no finite
-    value, no colour on the canvas, or no newer time than in ``first``."""
-    before = {p["title"]: p["x_last"] for p in first}
-    stuck = []
-    for p in second:
-        if not p["shown"]:
-            continue
-        prev = before.get(p["title"])
-        advanced = p["x_last"] is not None and (prev is None or p["x_last"] > prev)
-        if not (p["points"] >= 2 and p["finite"] > 0 and p["drawn_px"] > 0 and advanced):
-            stuck.append(p)
-    return stuck
+Reading = list[dict[str, Any]]
+"""One :data:`PLOTS_JS` reading: a dict per chart."""
 
 
-def plots_line(first: list[dict[str, Any]], second: list[dict[str, Any]]) -> str:
-    """One :data:`END_PLOTS_LINE` from two :data:`PLOTS_JS` readings: of the charts on screen
-    in ``second``, how many are live and the titles of the others (:func:`_stuck`)."""
-    shown = sum(1 for p in second if p["shown"])
-    stuck = _stuck(first, second)
+def _stuck(*readings: Reading) -> list[dict[str, Any]]:
+    """The charts on screen in the last reading that are not live between any two readings
+    that follow each other: fewer than two points, no finite value, no colour on the canvas,
+    or no newer time than in the reading before (details as in the last reading)."""
+    bad: set[str] | None = None
+    for before, now in itertools.pairwise(readings):
+        prev = {p["title"]: p["x_last"] for p in before}
+        titles = set()
+        for p in now:
+            last = prev.get(p["title"])
+            advanced = p["x_last"] is not None and (last is None or p["x_last"] > last)
+            if p["shown"] and not (p["points"] >= 2 and p["finite"] > 0 and p["drawn_px"] > 0 and advanced):
+                titles.add(p["title"])
+        bad = titles if bad is None else bad & titles
+    return [p for p in readings[-1] if p["shown"] and p["title"] in (bad or set())]
+
+
+def plots_line(*readings: Reading) -> str:
+    """One :data:`END_PLOTS_LINE` from two or more :data:`PLOTS_JS` readings: of the charts on
+    screen in the last, how many are live and the titles of the others (:func:`_stuck`)."""
+    shown = sum(1 for p in readings[-1] if p["shown"])
+    stuck = _stuck(*readings)
     titles = json.dumps([p["title"] for p in stuck], ensure_ascii=False)
     return f"{END_PLOTS_LINE}: shown {shown} live {shown - len(stuck)} stuck {titles}"
 
 
-def stuck_chart_lines(first: list[dict[str, Any]], second: list[dict[str, Any]]) -> list[str]:
+def stuck_chart_lines(*readings: Reading) -> list[str]:
     """For each chart :func:`plots_line` calls stuck, one line with what the page holds for it
     (its data's time span against its x scale: where the cause is to be looked for)."""
     return [
         f"{END_PLOTS_LINE}, stuck: {p['title']}: points {p['points']} finite {p['finite']} "
         f"drawn_px {p['drawn_px']} data x {p.get('x_first')}..{p['x_last']} "
         f"scale x {p.get('scale_x')} y {p.get('scale_y')} created {p.get('created')}"
-        for p in _stuck(first, second)
+        for p in _stuck(*readings)
     ]
 
 
@@ -146,11 +153,17 @@ def plots_at_end(output: str) -> dict[str, Any] | None:
 
 def page_plots_line(page: Page) -> str:
     """:func:`plots_line` for ``page`` now, then the :func:`stuck_chart_lines` (takes
-    :data:`PLOTS_ADVANCE_MS`)."""
-    first = page.evaluate(PLOTS_JS)
-    page.wait_for_timeout(PLOTS_ADVANCE_MS)
-    second = page.evaluate(PLOTS_JS)
-    return "\n".join([plots_line(first, second), *stuck_chart_lines(first, second)])
+    :data:`PLOTS_ADVANCE_MS`, twice that when a chart fails the first look: it is stuck only
+    if it fails the second too. In a 30-minute soak one chart was blank in one reading of
+    60, with finite data on its scale, and drew again in the next; one blank reading at the
+    end must not call the page dead.)"""
+    readings = [page.evaluate(PLOTS_JS)]
+    for _ in range(2):
+        page.wait_for_timeout(PLOTS_ADVANCE_MS)
+        readings.append(page.evaluate(PLOTS_JS))
+        if not _stuck(*readings):
+            break
+    return "\n".join([plots_line(*readings), *stuck_chart_lines(*readings)])
 
 
 class BrowserMissing(RabicError, FileNotFoundError):

@@ -100,3 +100,16 @@ def test_the_plots_watch_says_when_a_chart_stops_and_when_it_comes_back() -> Non
     assert out[2][0] == f'{PLOTS_WATCH_LINE} after 60 s: ["θr − θ [mrad]"]'
     assert len(out[2]) == 2 and "data x None..40.0" in out[2][1]
     assert out[4] == [f"{PLOTS_WATCH_LINE} after 120 s: []"]
+
+
+def test_a_chart_blank_in_one_reading_only_is_not_stuck() -> None:
+    from dashboard.headless import plots_at_end, plots_line, stuck_chart_lines
+
+    first = [_chart("τ_ext", 10.0), _chart("θr − θ", 10.0)]
+    second = [_chart("τ_ext", 12.0, drawn_px=0), _chart("θr − θ", 10.0)]  # both fail this look
+    third = [_chart("τ_ext", 14.0), _chart("θr − θ", 10.0)]  # τ_ext draws again; θr − θ frozen
+    two = plots_at_end(plots_line(first, second))
+    assert two is not None and two["stuck"] == ["τ_ext", "θr − θ"]
+    assert plots_at_end(plots_line(first, second, third)) == {"shown": 2, "live": 1, "stuck": ["θr − θ"]}
+    details = stuck_chart_lines(first, second, third)
+    assert len(details) == 1 and "θr − θ" in details[0]
