@@ -427,6 +427,10 @@ def _summary_map(s: LatencySummary) -> WireMap:
     }
 
 
+_SR_RECENT, _RUN_RECENT = "success_rate_min_recent", "consecutive_misses_max_recent"
+"""``health``'s optional fields (absent from robots that do not send them)."""
+
+
 def decode_health(data: Buffer) -> HealthMsg:
     """Decode a ``health`` message.
 
@@ -461,6 +465,8 @@ def decode_health(data: Buffer) -> HealthMsg:
         reflex_reason=get_str(m, kind, "reflex_reason"),
         mode=get_str(m, kind, "mode", choices=MODES),
         lease_holder=get_str(m, kind, "lease_holder"),
+        success_rate_min_recent=get_float(m, kind, _SR_RECENT, lo=0.0, hi=1.0) if _SR_RECENT in m else None,
+        consecutive_misses_max_recent=get_uint(m, kind, _RUN_RECENT) if _RUN_RECENT in m else None,
     )
 
 
@@ -485,6 +491,10 @@ def encode_health(msg: HealthMsg) -> bytes:
         mode=msg.mode,
         lease_holder=msg.lease_holder,
     )
+    if msg.success_rate_min_recent is not None:
+        m["success_rate_min_recent"] = float(msg.success_rate_min_recent)
+    if msg.consecutive_misses_max_recent is not None:
+        m["consecutive_misses_max_recent"] = msg.consecutive_misses_max_recent
     return pack(m)
 
 

@@ -212,6 +212,11 @@ class HealthMsg:
         reflex_reason: why (e.g. :data:`REFLEX_COMMUNICATION`), ``""`` when none.
         mode: robot mode, one of :data:`rabic_contract.robot.MODES`.
         lease_holder: controller id holding the command lease, ``""`` when free.
+        success_rate_min_recent: the minimum ``success_rate`` over the cycles since the
+            robot's previous health message, in [0, 1]; ``None``: not sent (optional on
+            the wire). A listener at 10 Hz sees every dip with it, not only new minima.
+        consecutive_misses_max_recent: the longest run of misses over the same cycles
+            (a run still going at the previous message counts whole); ``None``: not sent.
     """
 
     robot_id: str
@@ -232,6 +237,8 @@ class HealthMsg:
     reflex_reason: str
     mode: str
     lease_holder: str
+    success_rate_min_recent: float | None = None
+    consecutive_misses_max_recent: int | None = None
 
     @property
     def rejected_total(self) -> int:

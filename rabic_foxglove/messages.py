@@ -121,6 +121,8 @@ JSON_SCHEMAS: dict[str, bytes] = {
             "miss_rate": _N,
             "success_rate": _N,
             "success_rate_min": _N,
+            "success_rate_min_recent": _N,
+            "consecutive_misses_max_recent": _I,
             **{f"rtt_{p}_us": _N for p in ("p50", "p90", "p99", "p999", "max")},
             **{f"jitter_{p}_us": _N for p in ("p50", "p99", "max")},
             "reflex": _B,
@@ -210,6 +212,11 @@ def _finite(values: Any) -> list[float]:
 
 
 # ---------------------------------------------------------------- the 3D scene
+
+
+def _present(**fields: Any) -> dict[str, Any]:
+    """The fields that are not ``None`` (optional message fields the sender left out)."""
+    return {k: v for k, v in fields.items() if v is not None}
 
 
 def _pose(pos: FloatArray, wxyz: FloatArray) -> Pose:
@@ -443,6 +450,10 @@ def health(msg: HealthMsg, t_ns: int) -> dict[str, Any]:
         "miss_rate": msg.misses / msg.cycles if msg.cycles else 0.0,
         "success_rate": msg.success_rate,
         "success_rate_min": msg.success_rate_min,
+        **_present(
+            success_rate_min_recent=msg.success_rate_min_recent,
+            consecutive_misses_max_recent=msg.consecutive_misses_max_recent,
+        ),
         "rtt_p50_us": rtt.p50_us,
         "rtt_p90_us": rtt.p90_us,
         "rtt_p99_us": rtt.p99_us,

@@ -123,6 +123,8 @@ _FIELDS: dict[str, dict[str, Any]] = {
         "rejected": {"type": "object", "additionalProperties": _I},
         "success_rate": _N,
         "success_rate_min": _N,
+        "success_rate_min_recent": _N,
+        "consecutive_misses_max_recent": _I,
         "rtt_us": _LAT,
         "jitter_us": _LAT,
         "reflex": _B,

@@ -29,6 +29,8 @@ class DeadlineMonitor:
         rejected: rejected messages by reason.
         consecutive_misses, consecutive_misses_max: the current and longest run of misses.
         success_rate, success_rate_min: over the last 100 cycles, and its minimum.
+        success_rate_min_recent, consecutive_misses_max_recent: the minimum success rate
+            and the longest miss run since the previous :meth:`health` (its interval).
         rtt: state sent → matching command received [µs].
         jitter: state publication lateness against the absolute tick grid [µs].
         reflex_reason: why the reflex is active (``""``: none).
@@ -72,6 +74,8 @@ class DeadlineMonitor:
         self._pos = 0
         self.success_rate = 1.0
         self.success_rate_min = 1.0
+        self.success_rate_min_recent = 1.0
+        self.consecutive_misses_max_recent = 0
         self.reflex_reason = ""
         self.reflex_tick = -1
         self.reflex_trips = 0
@@ -85,8 +89,10 @@ class DeadlineMonitor:
         self._pos = (self._pos + 1) % self._wsize
         self._ok_in_window += ok - old
         self.success_rate = self._ok_in_window / self._wsize
-        if self.success_rate < self.success_rate_min:
-            self.success_rate_min = self.success_rate
+        if self.success_rate < self.success_rate_min_recent:
+            self.success_rate_min_recent = self.success_rate
+            if self.success_rate < self.success_rate_min:
+                self.success_rate_min = self.success_rate
 
     def hit(self, rtt_ns: int) -> None:
         """The command for the current state arrived in time."""
@@ -105,8 +111,10 @@ class DeadlineMonitor:
         if self.miss_log is not None:
             self.miss_log.append(t_ns)
         self.consecutive_misses += 1
-        if self.consecutive_misses > self.consecutive_misses_max:
-            self.consecutive_misses_max = self.consecutive_misses
+        if self.consecutive_misses > self.consecutive_misses_max_recent:
+            self.consecutive_misses_max_recent = self.consecutive_misses
+            if self.consecutive_misses > self.consecutive_misses_max:
+                self.consecutive_misses_max = self.consecutive_misses
         self._push(0)
         if self.consecutive_misses >= self.miss_limit and not self.reflex_reason:
             self.trip(REFLEX_COMMUNICATION, tick)
@@ -145,8 +153,12 @@ class DeadlineMonitor:
     def health(
         self, robot_id: str, seq: int, t_send_ns: int, tick: int, mode: str, lease_holder: str
     ) -> HealthMsg:
-        """A health message with the current figures (percentiles computed now)."""
-        return HealthMsg(
+        """A health message with the current figures (percentiles computed now); starts the
+        next interval of the ``_recent`` figures (at the current success rate and miss run).
+
+        Call it from the thread that closes the cycles (the robot's loop), or after it ended.
+        """
+        msg = HealthMsg(
             robot_id=robot_id,
             seq=seq,
             t_send_ns=t_send_ns,
@@ -159,6 +171,8 @@ class DeadlineMonitor:
             consecutive_misses_max=self.consecutive_misses_max,
             success_rate=self.success_rate,
             success_rate_min=self.success_rate_min,
+            success_rate_min_recent=self.success_rate_min_recent,
+            consecutive_misses_max_recent=self.consecutive_misses_max_recent,
             rtt_us=self.rtt.summary(),
             jitter_us=self.jitter.summary(),
             reflex=self.reflex,
@@ -166,3 +180,6 @@ class DeadlineMonitor:
             mode=mode,
             lease_holder=lease_holder,
         )
+        self.success_rate_min_recent = self.success_rate
+        self.consecutive_misses_max_recent = self.consecutive_misses
+        return msg

@@ -53,8 +53,11 @@ class HealthTally:
     and the restart itself (< 0.1 s per restart) is not counted.
 
     Per row: cycles and misses exactly (differences of the carried-over counters); the
-    longest miss run and the lowest success rate as far as the 10 Hz samples show them
-    (a new maximum or minimum of the robot's own running figures, and the current values);
+    longest miss run and the lowest success rate exactly from the robot's figures since its
+    previous message (``*_recent``; every robot of this project sends them), else only as
+    far as the 10 Hz samples show them (a new maximum or minimum of the robot's running
+    figures, and the current values: a dip between two samples that sets no new minimum
+    would be missed);
     reflex trips as rising edges of ``reflex`` (a reflex lasts until recover or restart);
     round trip: the median of the robot's 2-s window p50s, the largest window p99 (an
     upper bound of the row's p99: no window has more than 1 % above it) and the largest
@@ -110,10 +113,12 @@ class HealthTally:
         r.messages += 1
         if h.consecutive_misses_max > (prev.consecutive_misses_max if prev else 0):
             r.consecutive_misses_max = max(r.consecutive_misses_max, h.consecutive_misses_max)
-        r.consecutive_misses_max = max(r.consecutive_misses_max, h.consecutive_misses)
+        run = h.consecutive_misses_max_recent
+        r.consecutive_misses_max = max(r.consecutive_misses_max, h.consecutive_misses if run is None else run)
         if h.success_rate_min < (prev.success_rate_min if prev else 1.0):
             r.success_rate_min = min(r.success_rate_min, h.success_rate_min)
-        r.success_rate_min = min(r.success_rate_min, h.success_rate)
+        rate = h.success_rate_min_recent
+        r.success_rate_min = min(r.success_rate_min, h.success_rate if rate is None else rate)
         if h.reflex and not (prev is not None and prev.reflex):
             r.reflex_trips += 1
         if h.rtt_us.count:

@@ -71,6 +71,24 @@ def test_a_row_shows_only_new_extremes_of_the_robots_running_figures() -> None:
     assert row["rtt_us"] == {"p50": 300.0, "p99": 500.0, "max": 700.0}
 
 
+def test_a_row_takes_the_robots_figures_since_its_previous_message_when_sent() -> None:
+    t = HealthTally()
+    t.on_payload(_health(seq=1, cycles=100, consecutive_misses_max=7, success_rate_min=0.9))
+    t.take_row()
+    t.on_payload(  # a dip to 0.93 and a run of 2 between two messages: no new running extreme
+        _health(
+            seq=2,
+            cycles=200,
+            consecutive_misses_max=7,
+            success_rate_min=0.9,
+            success_rate_min_recent=0.93,
+            consecutive_misses_max_recent=2,
+        )
+    )
+    row = t.take_row()
+    assert row["consecutive_misses_max"] == 2 and row["success_rate_min"] == 0.93
+
+
 def test_estimate_peaks_per_joint_over_a_row() -> None:
     p = EstimatePeaks()
     for sign, scale in ((1.0, 1.0), (-1.0, 3.0)):

@@ -119,6 +119,8 @@ def sample_messages(dof: int = DOF) -> dict[str, object]:
             reflex_reason="",
             mode="move",
             lease_holder="ctl-1",
+            success_rate_min_recent=0.96,
+            consecutive_misses_max_recent=2,
         ),
         "control": ControlMsg(
             sender_id="op", seq=1, t_send_ns=10**12 + 11, verb="switch_controller", arg="pd"
@@ -225,6 +227,8 @@ def codecs(dof: int = DOF) -> dict[str, Codec]:
                 "consecutive_misses_max": "uint",
                 "success_rate": "float",
                 "success_rate_min": "float",
+                "success_rate_min_recent": "float",
+                "consecutive_misses_max_recent": "uint",
                 "rtt_us": "map",
                 "jitter_us": "map",
                 "reflex": "bool",
@@ -292,7 +296,7 @@ def codecs(dof: int = DOF) -> dict[str, Codec]:
     }
 
 
-OPTIONAL_FIELDS = {"control": {"arg"}}
+OPTIONAL_FIELDS = {"control": {"arg"}, "health": {"success_rate_min_recent", "consecutive_misses_max_recent"}}
 """Fields a decoder accepts absent (besides the PD-only telemetry case)."""
 
 KINDS = tuple(codecs())

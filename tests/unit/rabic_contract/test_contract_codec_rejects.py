@@ -180,6 +180,14 @@ def test_missing_field_is_rejected(kind: str, key: str) -> None:
     assert reason_of(CODECS[kind].decode, pack(m)) == "missing" or key in OPTIONAL_FIELDS.get(kind, ())
 
 
+def test_health_recent_figures_may_be_absent() -> None:
+    m = valid_map("health")
+    del m["success_rate_min_recent"], m["consecutive_misses_max_recent"]
+    h = codec.decode_health(pack(m))
+    assert h.success_rate_min_recent is None and h.consecutive_misses_max_recent is None
+    assert "success_rate_min_recent" not in msgpack.unpackb(codec.encode_health(h))
+
+
 def test_control_arg_may_be_absent() -> None:
     m = valid_map("control")
     del m["arg"]
@@ -415,6 +423,7 @@ def test_negative_integers_are_range(case: tuple[str, str], value: int) -> None:
         ("state", "success_rate", -0.1),
         ("health", "success_rate", 2.0),
         ("health", "success_rate_min", -1e-9),
+        ("health", "success_rate_min_recent", 1.5),
         ("state", "contact_force_N", -1.0),
         ("state", "time_s", -0.001),
         ("state", "mode", "dancing"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -110,8 +111,12 @@ def test_typed_messages_match_their_schemas() -> None:
         LatencySummary(10, 1.0, 2.0, 3.0, 4.0, 5.0), LatencySummary(), False, "", "move", "c",
     )  # fmt: skip
     hm = fm.health(h, 100_000_000)
-    assert set(hm) == _schema_fields("rabic.Health")
+    recent = {"success_rate_min_recent", "consecutive_misses_max_recent"}
+    assert set(hm) == _schema_fields("rabic.Health") - recent, "a robot that does not send them"
     assert hm["miss_rate"] == pytest.approx(0.04) and hm["rejected_total"] == 2
+    hm = fm.health(dataclasses.replace(h, success_rate_min_recent=0.95, consecutive_misses_max_recent=2), 0)
+    assert set(hm) == _schema_fields("rabic.Health")
+    assert (hm["success_rate_min_recent"], hm["consecutive_misses_max_recent"]) == (0.95, 2)
     js = _decoded(fm.joint_states(meta, st, 3_000_000))
     assert [j.name for j in js.joints] == ["j1", "j2"]
 
