@@ -201,25 +201,48 @@ class LatencySummary:
         }
 
 
+_QUANTILES = tuple(p / 100.0 for p in (50.0, 90.0, 99.0, 99.9))  # as np.percentile makes them
+
+
+def _quantile_of_sorted(s: NDArray[np.float64], q: float) -> float:
+    """``np.percentile(s, 100 q)`` (its default, linear method, to the last bit) of sorted ``s``."""
+    h = (s.size - 1) * q
+    lo = int(h)
+    t = h - lo
+    a = float(s[lo])
+    b = float(s[min(lo + 1, s.size - 1)])
+    d = b - a
+    return b - d * (1.0 - t) if t >= 0.5 else a + d * t
+
+
+def _summary_of_sorted(s: NDArray[np.float64]) -> LatencySummary:
+    p50, p90, p99, p999 = (_quantile_of_sorted(s, q) for q in _QUANTILES)
+    return LatencySummary(
+        count=int(s.size), p50_us=p50, p90_us=p90, p99_us=p99, p999_us=p999, max_us=float(s[-1])
+    )
+
+
 def summarize_us(samples_us: NDArray[np.float64] | list[float]) -> LatencySummary:
-    """Percentiles (linear interpolation) and maximum of latency samples [µs]."""
-    window = np.asarray(samples_us, dtype=np.float64)
+    """Percentiles (linear interpolation, as ``np.percentile``) and maximum of latency
+    samples [µs] (not NaN)."""
+    window = np.sort(np.asarray(samples_us, dtype=np.float64), axis=None)
     if window.size == 0:
         return LatencySummary()
-    p50, p90, p99, p999 = np.percentile(window, [50.0, 90.0, 99.0, 99.9]).tolist()
-    return LatencySummary(
-        count=int(window.size), p50_us=p50, p90_us=p90, p99_us=p99, p999_us=p999, max_us=float(window.max())
-    )
+    return _summary_of_sorted(window)
 
 
 class LatencyStats:
     """A ring buffer of latency samples [µs] with percentiles computed on demand.
 
     Adding a sample writes into a preallocated buffer (no container growth, no numpy
-    call); :meth:`summary` does the numpy work and is meant for ~10 Hz reporting.
+    call); :meth:`summary` does the numpy work and is meant for ~10 Hz reporting. It runs
+    on the robot's loop thread (the health message), so it sorts a copy in a buffer of its
+    own and reads the percentiles off it: ~15 µs for 2 000 samples here, where
+    ``np.percentile`` took 70 µs alone and the loop's health message ~460 µs (p50, both
+    windows and the put, measured in the emulator under ``rabic bench loop``).
     """
 
-    __slots__ = ("_buf", "_capacity", "_next", "_total")
+    __slots__ = ("_buf", "_capacity", "_next", "_scratch", "_total")
 
     def __init__(self, capacity: int = 10_000) -> None:
         """Create an empty window.
@@ -234,6 +257,7 @@ class LatencyStats:
             raise ParameterError("capacity", f"got {capacity}", "an integer > 0")
         self._capacity = capacity
         self._buf = array.array("d", bytes(8 * capacity))
+        self._scratch: NDArray[np.float64] | None = None  # for summary(), made at its first call
         self._next = 0
         self._total = 0
 
@@ -271,5 +295,13 @@ class LatencyStats:
         return list(self._buf[self._next :]) + list(self._buf[: self._next])
 
     def summary(self) -> LatencySummary:
-        """Percentiles over the samples in the window."""
-        return summarize_us(np.frombuffer(self._buf, dtype=np.float64, count=len(self)))
+        """Percentiles over the samples in the window (as :func:`summarize_us`)."""
+        n = len(self)
+        if n == 0:
+            return LatencySummary()
+        if self._scratch is None:
+            self._scratch = np.empty(self._capacity, dtype=np.float64)
+        s = self._scratch[:n]
+        np.copyto(s, np.frombuffer(self._buf, dtype=np.float64, count=n))
+        s.sort()
+        return _summary_of_sorted(s)

@@ -8,7 +8,15 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from rabic_contract.clock import LatencyStats, LatencySummary, Pacer, now_ns, ns_to_us, wait_until
+from rabic_contract.clock import (
+    LatencyStats,
+    LatencySummary,
+    Pacer,
+    now_ns,
+    ns_to_us,
+    summarize_us,
+    wait_until,
+)
 from rabic_contract.errors import ParameterError
 
 PERIOD_NS = 1_000_000
@@ -150,3 +158,21 @@ def test_latency_stats_add_does_not_allocate() -> None:
     finally:
         tracemalloc.stop()
     assert after - before < 1024  # no growth with the number of samples
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 10, 999, 2000, 12345])
+def test_percentiles_are_numpys_to_the_last_bit(n: int) -> None:
+    rng = np.random.default_rng(n)
+    for x in (rng.lognormal(5.0, 1.0, n), np.round(rng.uniform(200.0, 900.0, n))):
+        ref = np.percentile(x, [50.0, 90.0, 99.0, 99.9]).tolist() + [float(x.max())]
+        s = summarize_us(x)
+        assert [s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us] == ref
+        stats = LatencyStats(capacity=max(1, n // 2))  # the ring keeps the newest half
+        for v in x:
+            stats.add_us(float(v))
+        w = x[-len(stats) :]
+        r = stats.summary()
+        assert [r.p50_us, r.p90_us, r.p99_us, r.p999_us, r.max_us] == (
+            np.percentile(w, [50.0, 90.0, 99.0, 99.9]).tolist() + [float(w.max())]
+        )
+        assert stats.summary() == r, "a second call reads the same window"
