@@ -199,6 +199,14 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
             f"machine stalls ≥ {next(iter(stalls.values()))['stall_us']:g} µs, share of 1 ms periods: "
             f"{brackets} (the loop missed {rate}: see rabic_cli/bench/stalls.py)"
         )
+        grids = [
+            f"{when} {p['concentration']:.2f} at {p['period_ms']:.4f} ms ({p['stalls']} stalls, "
+            f"chance {p['chance_level']:.2f})"
+            for when, m in stalls.items()
+            if (p := m.get("periodicity")) is not None
+        ]
+        if grids:
+            lines.append("machine stalls on one phase of a ~100 ms period (1: all): " + " / ".join(grids))
     for key, name in (("phi_abs_max", "max |φ̂|"), ("psi_max", "max ψ̂")):
         if s[key] is not None:
             d = s[key.split("_")[0] + "_drift"]

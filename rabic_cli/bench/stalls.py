@@ -126,6 +126,53 @@ def stalled_periods(gaps: Iterable[tuple[int, int]], stall_ns: int, period_ns: i
     return out
 
 
+HOST_PERIOD_NS = (99_000_000, 101_000_000)
+"""Where :func:`periodicity` looks for a period of the stalls [ns]: around 100 ms, the
+default period of Linux's CFS bandwidth control (``cpu.cfs_period_us``), by which a host
+caps the CPU time of a VM's vCPUs (or a container's threads). The host's clock runs a few
+ppm off the guest's, so the search is fine-grained rather than at exactly 100 ms."""
+
+
+def periodicity(
+    starts_ns: Sequence[int], search_ns: tuple[int, int] = HOST_PERIOD_NS
+) -> dict[str, Any] | None:
+    """Whether stalls keep to a fixed phase of one period: for each trial period in
+    ``search_ns`` (steps small enough that the phase drifts < 0.5 ms from the first stall to
+    the last), the
+    mean resultant length R of the stalls' phases (1: all at one phase; for n stalls at
+    random phases the largest R over K trials is about sqrt(ln K / n)). Returns the best
+    period, its R, n and that chance level; None with fewer than 10 stalls.
+
+    Measured on this project's 2-core VM, 40 s of two bare spinners, no other process: 173
+    stalls ≥ 500 µs, R = 0.94 at 99.996 ms (chance 0.2), nearly all within 2 ms of one phase:
+    the host takes the vCPUs at a 10 Hz grid of its own; the loop's misses kept to such a
+    grid too.
+    """
+    import numpy as np  # not in the spinner's import path
+
+    t = np.asarray(starts_ns, dtype=np.int64)
+    if t.size < 10:
+        return None
+    n = int(t.size)
+    t = t - t.min()
+    lo, hi = search_ns
+    step = max(1, int(0.5e6 * lo / max(int(t.max()), 1)))  # drift over the span ≤ 0.5 ms a step
+    periods = np.arange(lo, hi + 1, step, dtype=np.int64)
+    best_r, best_p = 0.0, 0
+    for chunk in np.array_split(periods, max(1, len(periods) * n // 2_000_000 + 1)):
+        phase = (t[None, :] % chunk[:, None]) / chunk[:, None] * (2.0 * np.pi)
+        r = np.hypot(np.cos(phase).mean(axis=1), np.sin(phase).mean(axis=1))
+        i = int(r.argmax())
+        if r[i] > best_r:
+            best_r, best_p = float(r[i]), int(chunk[i])
+    return {
+        "period_ms": round(best_p / 1e6, 5),
+        "concentration": round(best_r, 3),
+        "stalls": n,
+        "chance_level": round(float(np.sqrt(np.log(len(periods)) / n)), 3),
+    }
+
+
 def summarize(
     gaps_by_cpu: Mapping[int, Sequence[tuple[int, int]]],
     spun_ns_by_cpu: Mapping[int, int],
@@ -135,10 +182,12 @@ def summarize(
 ) -> dict[str, Any]:
     """The figures of one measurement: per CPU, stalls per minute at each threshold, the
     longest, the share of the time lost and the spin loop's speed (iterations per µs of the
-    time not lost); over all CPUs, the stalled 1 ms periods."""
+    time not lost); over all CPUs, the stalled 1 ms periods and whether the stalls of at
+    least ``stall_us`` keep to a period near 100 ms (:func:`periodicity`)."""
     per_cpu: dict[str, Any] = {}
     periods: set[int] = set()
     stall_ns = int(stall_us * 1000)
+    starts = [a for gaps in gaps_by_cpu.values() for a, g in gaps if g >= stall_ns]
     for cpu, gaps in sorted(gaps_by_cpu.items()):
         spun = spun_ns_by_cpu[cpu]
         minutes = spun / 60e9 if spun else 0.0
@@ -161,6 +210,7 @@ def summarize(
         "cpus": per_cpu,
         "stalled_periods": len(periods),
         "stalled_period_rate": round(len(periods) / spun_periods, 6) if spun_periods else None,
+        "periodicity": periodicity(starts),
     }
 
 

@@ -4,6 +4,7 @@ arithmetic, and a real spinner that must see a CPU taken from it."""
 from __future__ import annotations
 
 import os
+import random
 import subprocess
 import sys
 
@@ -14,6 +15,7 @@ from rabic_cli.bench.stalls import (
     Observers,
     measure_stalls,
     miss_coincidence,
+    periodicity,
     stalled_periods,
     summarize,
 )
@@ -52,6 +54,23 @@ def test_nothing_spun_gives_no_rates() -> None:
     out = summarize({0: []}, {0: 0}, rt=False)
     assert out["stalled_period_rate"] is None
     assert out["cpus"]["0"]["lost_fraction"] is None
+
+
+def test_stalls_on_a_host_grid_are_found_and_random_ones_are_not() -> None:
+    rng = random.Random(7)
+    host = 99_996_300  # a 100 ms period on a clock 37 ppm off ours
+    on_grid = [k * host + 27 * MS + rng.randrange(-MS, MS) for k in rng.sample(range(400), 120)]
+    noise = [rng.randrange(0, 400 * host) for _ in range(30)]
+    p = periodicity(on_grid + noise)
+    assert p is not None and p["stalls"] == 150
+    assert abs(p["period_ms"] - host / MS) < 0.002 and p["concentration"] > 0.7
+    r = periodicity(noise * 5)
+    assert r is not None and r["concentration"] < r["chance_level"] + 0.05
+    assert periodicity(on_grid[:9]) is None
+    assert (
+        summarize({0: [(t, 600_000) for t in on_grid]}, {0: 400 * host}, rt=True)["periodicity"]["stalls"]
+        == 120
+    )
 
 
 def test_misses_are_matched_with_the_stalls_in_their_cycle() -> None:

@@ -164,7 +164,7 @@ def test_latency_stats_add_does_not_allocate() -> None:
 def test_percentiles_are_numpys_to_the_last_bit(n: int) -> None:
     rng = np.random.default_rng(n)
     for x in (rng.lognormal(5.0, 1.0, n), np.round(rng.uniform(200.0, 900.0, n))):
-        ref = np.percentile(x, [50.0, 90.0, 99.0, 99.9]).tolist() + [float(x.max())]
+        ref = [*np.percentile(x, [50.0, 90.0, 99.0, 99.9]).tolist(), float(x.max())]
         s = summarize_us(x)
         assert [s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us] == ref
         stats = LatencyStats(capacity=max(1, n // 2))  # the ring keeps the newest half
@@ -173,6 +173,6 @@ def test_percentiles_are_numpys_to_the_last_bit(n: int) -> None:
         w = x[-len(stats) :]
         r = stats.summary()
         assert [r.p50_us, r.p90_us, r.p99_us, r.p999_us, r.max_us] == (
-            np.percentile(w, [50.0, 90.0, 99.0, 99.9]).tolist() + [float(w.max())]
+            [*np.percentile(w, [50.0, 90.0, 99.0, 99.9]).tolist(), float(w.max())]
         )
         assert stats.summary() == r, "a second call reads the same window"
