@@ -25,7 +25,7 @@ import zenoh
 from dashboard.config import TIME_WINDOWS_S, DashboardConfig
 from dashboard.feed import Discovery, RobotFeed
 from dashboard.html import note_html, status_html
-from dashboard.panels import BannerSet, ControlPanel, HealthPanel, RobotPanels, banner_html
+from dashboard.panels import DEFAULT_WINDOW_S, BannerSet, ControlPanel, HealthPanel, RobotPanels, banner_html
 from dashboard.scene3d import SceneUnavailable, scene_for_meta
 from dashboard.status import LIVE, LinkState, link_state
 from dashboard.view3d import SceneView
@@ -38,7 +38,6 @@ from rabic_contract.zenoh_config import open_session
 log = logging.getLogger("rabic.dashboard")
 
 NO_ROBOT = "(searching…)"
-DEFAULT_WINDOW_S = 10.0
 
 
 def _window_label(seconds: float) -> str:

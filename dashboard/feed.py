@@ -61,8 +61,9 @@ class RobotFeed:
         adaptive: rows ``phi`` (dof·n_terms, row-major) and ``psi`` (dof) of RABIC telemetry;
             None until the first RABIC message.
         state: rows ``tau_ext`` [Nm], ``contact`` [N] of the sampled states (one per drain).
-        health: rows ``rtt`` (p50, p99 [µs]) and ``success`` per health message, against
-            ``tick · period`` [s].
+        health: rows ``rtt`` (p50, p99 [µs]) and ``success`` (the lowest since the previous
+            message, :attr:`~rabic_contract.messages.HealthMsg.success_rate_low`) per health
+            message, against ``tick · period`` [s].
         latest_state, latest_telemetry, latest_health: newest decoded messages.
         last_rx_ns: receive time per stream (``state``, ``telemetry``, ``health``) [ns].
         miss_window: recent miss rate from the health counters.
@@ -158,7 +159,9 @@ class RobotFeed:
     def add_health(self, msg: HealthMsg, rx_ns: int) -> None:
         """Store one health message received at ``rx_ns``."""
         t = msg.tick * self.meta.period_s
-        self.health.append(t, {"rtt": (msg.rtt_us.p50_us, msg.rtt_us.p99_us), "success": (msg.success_rate,)})
+        rtt = (msg.rtt_us.p50_us, msg.rtt_us.p99_us)
+        # the lowest since the previous message: a dip between two messages shows on the chart
+        self.health.append(t, {"rtt": rtt, "success": (msg.success_rate_low,)})
         self.miss_window.add(rx_ns, msg.cycles, msg.misses)
         self.latest_health = msg
         self.last_rx_ns["health"] = rx_ns

@@ -72,6 +72,7 @@ PAGE_MEMORY_RX = re.compile(PAGE_MEMORY_LINE + r": js_heap_MB (\S+) dom_nodes (\
 
 PLOTS_JS = """() => Object.values((window.__viserTestpoints || {}).uplots || {}).map((u) => {
   const c = u.chart;
+  if (u.rabicData !== c.data) { u.rabicData = c.data; u.rabicVersion = (u.rabicVersion || 0) + 1; }
   const el = c.root.querySelector('.u-title');
   const x = c.data[0] || [];
   let finite = 0;
@@ -89,13 +90,15 @@ PLOTS_JS = """() => Object.values((window.__viserTestpoints || {}).uplots || {})
           finite, x_first: x.length ? x[0] : null, x_last: x.length ? x[x.length - 1] : null,
           scale_x: [c.scales.x.min, c.scales.x.max],
           scale_y: c.scales.y ? [c.scales.y.min, c.scales.y.max] : null,
-          created: u.createCount, drawn_px: drawn};
+          created: u.createCount, version: u.rabicVersion, drawn_px: drawn};
 })"""
 """Every uPlot chart of the page (viser's ``__viserTestpoints.uplots``): its title, whether
-it is on screen (its tab open), its points, finite values, oldest and newest time, its x
-and y scales, how often viser created it, and the pixels its canvas has in colour. The series are
-drawn in the palette's colours; grid, axes and text are grey, so a chart that shows nothing
-has none."""
+it is on screen (its tab open), its points, finite values, oldest and newest x (seconds
+before its newest row: ≤ 0), its x and y scales, how often viser created it, its data
+version (counts the readings that found new data on it: the dashboard pushes only when
+its rows are newer, so a version that grows is a chart that advances) and the pixels its
+canvas has in colour. The series are drawn in the palette's colours; grid, axes and text
+are grey, so a chart that shows nothing has none."""
 PLOTS_ADVANCE_MS = 2000
 """At the end the charts are read twice this far apart [ms]: each on screen must advance."""
 END_PLOTS_LINE = "browser plots at the end"
@@ -109,14 +112,15 @@ Reading = list[dict[str, Any]]
 def _stuck(*readings: Reading) -> list[dict[str, Any]]:
     """The charts on screen in the last reading that are not live between any two readings
     that follow each other: fewer than two points, no finite value, no colour on the canvas,
-    or no newer time than in the reading before (details as in the last reading)."""
+    or no new data since the reading before (its ``version`` did not grow; details as in
+    the last reading)."""
     bad: set[str] | None = None
     for before, now in itertools.pairwise(readings):
-        prev = {p["title"]: p["x_last"] for p in before}
+        prev = {p["title"]: p.get("version") for p in before}
         titles = set()
         for p in now:
-            last = prev.get(p["title"])
-            advanced = p["x_last"] is not None and (last is None or p["x_last"] > last)
+            last, version = prev.get(p["title"]), p.get("version")
+            advanced = version is not None and (last is None or version > last)
             if p["shown"] and not (p["points"] >= 2 and p["finite"] > 0 and p["drawn_px"] > 0 and advanced):
                 titles.add(p["title"])
         bad = titles if bad is None else bad & titles
@@ -138,7 +142,8 @@ def stuck_chart_lines(*readings: Reading) -> list[str]:
     return [
         f"{END_PLOTS_LINE}, stuck: {p['title']}: points {p['points']} finite {p['finite']} "
         f"drawn_px {p['drawn_px']} data x {p.get('x_first')}..{p['x_last']} "
-        f"scale x {p.get('scale_x')} y {p.get('scale_y')} created {p.get('created')}"
+        f"scale x {p.get('scale_x')} y {p.get('scale_y')} created {p.get('created')} "
+        f"version {p.get('version')}"
         for p in _stuck(*readings)
     ]
 

@@ -43,8 +43,24 @@ Send = Callable[[str, str, "viser.ClientHandle | None"], None]
 PLOT_HEIGHT_PX = 170
 
 
+DEFAULT_WINDOW_S = 10.0
+"""The charts' time window until a user chooses another [s]."""
+
+
 class TimePlot:
-    """One uPlot time series chart: x = robot time [s], one series per column."""
+    """One uPlot time series chart: x = seconds before the chart's newest row, on a fixed
+    range ``[-window, 0]``; one series per column.
+
+    Why relative time on a fixed range, not robot time: viser's chart (1.1) keeps an
+    auto-scaled x range *relative to the data's span* across pushes, and rewrites that
+    relation from the chart's scale at each push. In three 30-minute soaks out of ten,
+    every chart on the page went blank from the first half minute to the end: each kept a
+    scale ~1.1 s wide lying before its data (one of them: data 32.1–42.1 s, scale
+    29.3–30.5 s), as if the relation had once been read off a scale one push older than
+    the data it was applied to, while the window was still filling. A fixed x range is
+    not auto-scaled, so viser never rewrites it: the chart shows ``[-window, 0]`` whatever
+    the pushes, and a user's zoom still holds (double-click resets it).
+    """
 
     def __init__(
         self,
@@ -55,6 +71,7 @@ class TimePlot:
         scale: float = 1.0,
         y_range: tuple[float, float] | None = None,
         height: int = PLOT_HEIGHT_PX,
+        window_s: float = DEFAULT_WINDOW_S,
     ) -> None:
         """Add the chart.
 
@@ -65,46 +82,57 @@ class TimePlot:
             scale: factor applied to the values (e.g. 1000 for rad → mrad).
             y_range: fixed y range; None: auto.
             height: chart height [px].
+            window_s: the x range's width [s] (:meth:`update` changes it).
         """
         self.title = title
         self.scale = scale
+        self._y_range = y_range
+        self._window_s = window_s
         self._last_t = math.nan
         self._len = 0
-        series: list[viser.uplot.Series] = [{"label": "t [s]"}]
+        series: list[viser.uplot.Series] = [{"label": "s before newest"}]
         for i, label in enumerate(labels):
             series.append({"label": label, "stroke": PALETTE[i % len(PALETTE)], "width": 1.25})
-        scales: dict[str, viser.uplot.Scale] = {"x": {"time": False}}
-        if y_range is not None:
-            scales["y"] = {"range": y_range}
         empty = np.zeros(0)
         self.handle = gui.add_uplot(
             data=(empty, *(empty for _ in labels)),
             series=tuple(series),
             title=title,
-            scales=scales,
+            scales=self._scales(),
             height=height,
         )
 
-    def update(self, t: np.ndarray, values: np.ndarray) -> bool:
-        """Show rows ``values`` (shape (k, n)) at times ``t`` (shape (k,)); no-op if unchanged.
+    def _scales(self) -> dict[str, viser.uplot.Scale]:
+        scales: dict[str, viser.uplot.Scale] = {"x": {"time": False, "range": (-self._window_s, 0.0)}}
+        if self._y_range is not None:
+            scales["y"] = {"range": self._y_range}
+        return scales
+
+    def update(self, t: np.ndarray, values: np.ndarray, window_s: float | None = None) -> bool:
+        """Show rows ``values`` (shape (k, n)) at robot times ``t`` [s] (shape (k,)), against
+        the newest; no-op if unchanged. ``window_s``: the window they were taken from
+        (a new one changes the x range: viser then builds the chart anew).
 
         Returns:
             Whether new data was sent.
         """
+        if window_s is not None and window_s != self._window_s:
+            self._window_s = window_s
+            self.handle.scales = self._scales()
         k = int(t.shape[0])
         last = float(t[-1]) if k else math.nan
         if k == self._len and (last == self._last_t or (k == 0 and self._len == 0)):
             return False
         if k == 0:
-            # Cleared as one row of NaN at the last time shown, never as empty arrays: viser's
-            # chart keeps its x range relative to the data's span, and an empty push (no
-            # span: ±inf) makes that range NaN for good (the chart then draws nothing, whatever
-            # comes after; the round-trip chart did so after a robot switch in 1 of 6 runs).
-            t = np.array([self._last_t if math.isfinite(self._last_t) else 0.0])
+            # Cleared as one row of NaN, never as empty arrays (an empty push made viser's
+            # auto-scaled range NaN for good; with the fixed range it is only kept tidy).
+            x = np.zeros(1)
             values = np.full((1, values.shape[1]), math.nan)
+        else:
+            x = t - last
         self._len, self._last_t = k, last
         y = values * self.scale if self.scale != 1.0 else values
-        self.handle.data = (t, *(np.ascontiguousarray(y[:, j]) for j in range(y.shape[1])))
+        self.handle.data = (x, *(np.ascontiguousarray(y[:, j]) for j in range(y.shape[1])))
         return True
 
     def remove(self) -> None:
@@ -124,7 +152,7 @@ def _plot_from(
         return
     snap = buf.snapshot(window_s, points, (channel,))
     values = snap.channels[channel]
-    plot.update(snap.t, values if cols is None else values[:, cols])
+    plot.update(snap.t, values if cols is None else values[:, cols], window_s)
 
 
 @dataclass
@@ -290,7 +318,7 @@ class RobotPanels:
         """Refresh the torque charts and the torque-against-limit bars."""
         feed = self.feed
         snap = feed.telemetry.snapshot(window_s, points, ("tau",))
-        self.tau_pct.update(snap.t, 100.0 * snap.channels["tau"] / self.tau_max)
+        self.tau_pct.update(snap.t, 100.0 * snap.channels["tau"] / self.tau_max, window_s)
         _plot_from(self.tau_ext, feed.state, "tau_ext", window_s, points)
         _plot_from(self.contact, feed.state, "contact", window_s, points)
         tel = feed.latest_telemetry
@@ -331,9 +359,9 @@ class RobotPanels:
         snap = buf.snapshot(window_s, points)
         phi = snap.channels["phi"].reshape(-1, dof, n_terms)
         for k, plot in enumerate(self.phi):
-            plot.update(snap.t, phi[:, :, k])
+            plot.update(snap.t, phi[:, :, k], window_s)
         if self.psi is not None:
-            self.psi.update(snap.t, snap.channels["psi"])
+            self.psi.update(snap.t, snap.channels["psi"], window_s)
         if tel is not None and tel.phi_hat is not None and tel.psi_hat is not None:
             self.adaptive_table.content = adaptive_table_html(
                 self.labels, np.asarray(tel.phi_hat), np.asarray(tel.psi_hat)

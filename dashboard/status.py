@@ -234,9 +234,9 @@ def assess_health(
         ),
         Figure(
             "success_rate",
-            "success rate (now / min)",
-            f"{h.success_rate:.2f} / {h.success_rate_min:.2f}",
-            _below(h.success_rate, th.success_warn, th.success_bad),
+            f"success rate ({'now' if h.success_rate_min_recent is None else 'last 0.1 s'} / min)",
+            f"{h.success_rate_low:.2f} / {h.success_rate_min:.2f}",
+            _below(h.success_rate_low, th.success_warn, th.success_bad),
         ),
         Figure(
             "consecutive_misses",

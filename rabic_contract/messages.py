@@ -245,6 +245,21 @@ class HealthMsg:
         """All rejected commands."""
         return sum(self.rejected.values())
 
+    @property
+    def success_rate_low(self) -> float:
+        """The lowest success rate since the robot's previous health message as far as
+        this one shows it: ``success_rate_min_recent``, or the current ``success_rate``
+        from a robot that does not send it."""
+        recent = self.success_rate_min_recent
+        return self.success_rate if recent is None else recent
+
+    @property
+    def miss_run_recent(self) -> int:
+        """The longest miss run since the previous message as far as this one shows it:
+        ``consecutive_misses_max_recent``, or the current run."""
+        recent = self.consecutive_misses_max_recent
+        return self.consecutive_misses if recent is None else recent
+
 
 @dataclass(frozen=True, slots=True)
 class ControlMsg:

@@ -113,12 +113,10 @@ class HealthTally:
         r.messages += 1
         if h.consecutive_misses_max > (prev.consecutive_misses_max if prev else 0):
             r.consecutive_misses_max = max(r.consecutive_misses_max, h.consecutive_misses_max)
-        run = h.consecutive_misses_max_recent
-        r.consecutive_misses_max = max(r.consecutive_misses_max, h.consecutive_misses if run is None else run)
+        r.consecutive_misses_max = max(r.consecutive_misses_max, h.miss_run_recent)
         if h.success_rate_min < (prev.success_rate_min if prev else 1.0):
             r.success_rate_min = min(r.success_rate_min, h.success_rate_min)
-        rate = h.success_rate_min_recent
-        r.success_rate_min = min(r.success_rate_min, h.success_rate if rate is None else rate)
+        r.success_rate_min = min(r.success_rate_min, h.success_rate_low)
         if h.reflex and not (prev is not None and prev.reflex):
             r.reflex_trips += 1
         if h.rtt_us.count:

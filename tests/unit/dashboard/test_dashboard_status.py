@@ -104,6 +104,7 @@ def test_healthy_loop_is_all_ok() -> None:
         ({"mode": "idle", "lease_holder": ""}, "mode", WARN),
         ({"success_rate": 0.95}, "success_rate", WARN),
         ({"success_rate": 0.5}, "success_rate", BAD),
+        ({"success_rate_min_recent": 0.95}, "success_rate", WARN),  # a dip between two messages
         ({"consecutive_misses": 12}, "consecutive_misses", BAD),
         ({"rtt_us": LatencySummary(100, 300.0, 500.0, 950.0, 990.0, 999.0)}, "rtt", BAD),
         ({"rtt_us": LatencySummary(100, 300.0, 500.0, 600.0, 700.0, 800.0)}, "rtt", WARN),
