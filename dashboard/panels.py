@@ -53,13 +53,14 @@ class TimePlot:
 
     Why relative time on a fixed range, not robot time: viser's chart (1.1) keeps an
     auto-scaled x range *relative to the data's span* across pushes, and rewrites that
-    relation from the chart's scale at each push. In three 30-minute soaks out of ten,
-    every chart on the page went blank from the first half minute to the end: each kept a
-    scale ~1.1 s wide lying before its data (one of them: data 32.1–42.1 s, scale
-    29.3–30.5 s), as if the relation had once been read off a scale one push older than
-    the data it was applied to, while the window was still filling. A fixed x range is
-    not auto-scaled, so viser never rewrites it: the chart shows ``[-window, 0]`` whatever
-    the pushes, and a user's zoom still holds (double-click resets it).
+    relation from the chart's scale at each push. In three 30-minute soaks (2026-12-24
+    00:01, e and h) charts went blank for good, each with a scale 0.8–1.2 s wide lying
+    before its data (in h, all ten from the first half minute: data 32.1–42.1 s, scale
+    29.3–30.5 s; in the others some, near the end). How the relation went wrong is not
+    traced (a push applied against a scale one push old would do it, and each time the
+    browser was busy). A fixed x range is not auto-scaled, so viser never rewrites it:
+    the chart shows ``[-window, 0]`` whatever the pushes, and a user's zoom still holds
+    (double-click resets it).
     """
 
     def __init__(
