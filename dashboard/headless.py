@@ -30,6 +30,7 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from dashboard.html import ROBOT_TIME_LABEL
 from rabic_contract.errors import RabicError
 
 if TYPE_CHECKING:
@@ -70,13 +71,16 @@ PAGE_MEMORY_RX = re.compile(PAGE_MEMORY_LINE + r": js_heap_MB (\S+) dom_nodes (\
 """What ``--memory-every`` prints, and how a reader finds it again."""
 
 
-PLOTS_JS = """() => Object.values((window.__viserTestpoints || {}).uplots || {}).map((u) => {
+PLOTS_JS = """(timeLabel) => Object.values((window.__viserTestpoints || {}).uplots || {}).map((u) => {
   const c = u.chart;
-  if (u.rabicData !== c.data) { u.rabicData = c.data; u.rabicVersion = (u.rabicVersion || 0) + 1; }
   const el = c.root.querySelector('.u-title');
   const x = c.data[0] || [];
+  const last = c.series.length - 1;
+  const timed = last > 0 && c.series[last].label === timeLabel;
+  const t = timed ? c.data[last] || [] : x;
+  const drawnSeries = timed ? last : c.data.length;
   let finite = 0;
-  for (let s = 1; s < c.data.length; s++) for (const v of c.data[s]) if (Number.isFinite(v)) finite++;
+  for (let s = 1; s < drawnSeries; s++) for (const v of c.data[s]) if (Number.isFinite(v)) finite++;
   const cv = c.ctx.canvas;
   let drawn = 0;
   if (cv.width > 0 && cv.height > 0) {
@@ -88,17 +92,18 @@ PLOTS_JS = """() => Object.values((window.__viserTestpoints || {}).uplots || {})
   }
   return {title: el ? el.textContent : '', shown: c.root.offsetParent !== null, points: x.length,
           finite, x_first: x.length ? x[0] : null, x_last: x.length ? x[x.length - 1] : null,
+          t_last: t.length && Number.isFinite(t[t.length - 1]) ? t[t.length - 1] : null,
           scale_x: [c.scales.x.min, c.scales.x.max],
           scale_y: c.scales.y ? [c.scales.y.min, c.scales.y.max] : null,
-          created: u.createCount, version: u.rabicVersion, drawn_px: drawn};
+          created: u.createCount, drawn_px: drawn};
 })"""
 """Every uPlot chart of the page (viser's ``__viserTestpoints.uplots``): its title, whether
-it is on screen (its tab open), its points, finite values, oldest and newest x (seconds
-before its newest row: ≤ 0), its x and y scales, how often viser created it, its data
-version (counts the readings that found new data on it: the dashboard pushes only when
-its rows are newer, so a version that grows is a chart that advances) and the pixels its
-canvas has in colour. The series are drawn in the palette's colours; grid, axes and text
-are grey, so a chart that shows nothing has none."""
+it is on screen (its tab open), its points, finite values (of the drawn series), oldest
+and newest x (seconds before its newest row: ≤ 0), the newest row's robot time (the hidden
+:data:`~dashboard.html.ROBOT_TIME_LABEL` series; x itself for a chart without one), its x
+and y scales, how often viser created it and the pixels its canvas has in colour. The
+series are drawn in the palette's colours; grid, axes and text are grey, so a chart that
+shows nothing has none. Takes the label as its argument (:func:`read_plots`)."""
 PLOTS_ADVANCE_MS = 2000
 """At the end the charts are read twice this far apart [ms]: each on screen must advance."""
 END_PLOTS_LINE = "browser plots at the end"
@@ -109,18 +114,23 @@ Reading = list[dict[str, Any]]
 """One :data:`PLOTS_JS` reading: a dict per chart."""
 
 
+def read_plots(page: Page) -> Reading:
+    """One :data:`PLOTS_JS` reading of ``page`` now."""
+    out: Reading = page.evaluate(PLOTS_JS, ROBOT_TIME_LABEL)
+    return out
+
+
 def _stuck(*readings: Reading) -> list[dict[str, Any]]:
     """The charts on screen in the last reading that are not live between any two readings
     that follow each other: fewer than two points, no finite value, no colour on the canvas,
-    or no new data since the reading before (its ``version`` did not grow; details as in
-    the last reading)."""
+    or no newer robot time than in the reading before (details as in the last reading)."""
     bad: set[str] | None = None
     for before, now in itertools.pairwise(readings):
-        prev = {p["title"]: p.get("version") for p in before}
+        prev = {p["title"]: p.get("t_last") for p in before}
         titles = set()
         for p in now:
-            last, version = prev.get(p["title"]), p.get("version")
-            advanced = version is not None and (last is None or version > last)
+            last, t = prev.get(p["title"]), p.get("t_last")
+            advanced = t is not None and (last is None or t > last)
             if p["shown"] and not (p["points"] >= 2 and p["finite"] > 0 and p["drawn_px"] > 0 and advanced):
                 titles.add(p["title"])
         bad = titles if bad is None else bad & titles
@@ -142,8 +152,8 @@ def stuck_chart_lines(*readings: Reading) -> list[str]:
     return [
         f"{END_PLOTS_LINE}, stuck: {p['title']}: points {p['points']} finite {p['finite']} "
         f"drawn_px {p['drawn_px']} data x {p.get('x_first')}..{p['x_last']} "
-        f"scale x {p.get('scale_x')} y {p.get('scale_y')} created {p.get('created')} "
-        f"version {p.get('version')}"
+        f"robot time {p.get('t_last')} scale x {p.get('scale_x')} y {p.get('scale_y')} "
+        f"created {p.get('created')}"
         for p in _stuck(*readings)
     ]
 
@@ -162,10 +172,10 @@ def page_plots_line(page: Page) -> str:
     if it fails the second too. In a 30-minute soak one chart was blank in one reading of
     60, with finite data on its scale, and drew again in the next; one blank reading at the
     end must not call the page dead.)"""
-    readings = [page.evaluate(PLOTS_JS)]
+    readings = [read_plots(page)]
     for _ in range(2):
         page.wait_for_timeout(PLOTS_ADVANCE_MS)
-        readings.append(page.evaluate(PLOTS_JS))
+        readings.append(read_plots(page))
         if not _stuck(*readings):
             break
     return "\n".join([plots_line(*readings), *stuck_chart_lines(*readings)])
@@ -252,7 +262,7 @@ def _keep_open(
     while not stop.is_set():
         if next_memory is not None and memory_every_s and time.monotonic() >= next_memory:
             print(page_memory_line(page), flush=True)
-            for line in watch.check(page.evaluate(PLOTS_JS), time.monotonic()):
+            for line in watch.check(read_plots(page), time.monotonic()):
                 print(line, flush=True)
             next_memory += memory_every_s
         left_ms = PUMP_MS if deadline is None else min(PUMP_MS, (deadline - time.monotonic()) * 1e3)

@@ -16,6 +16,9 @@ from dashboard.status import ABSENT, BAD, GONE, LIVE, OK, STALE, WARN, Figure, L
 
 COLORS = {OK: "#2b8a3e", WARN: "#e67700", BAD: "#c92a2a"}
 BACKGROUNDS = {OK: "#ebfbee", WARN: "#fff4e6", BAD: "#fff5f5"}
+ROBOT_TIME_LABEL = "robot time [s]"
+"""The label of each chart's last series: its rows' robot time, not drawn (the legend shows
+it under the cursor; the headless browser reads a chart's progress from it)."""
 PALETTE = (
     "#1f77b4",
     "#ff7f0e",

@@ -20,6 +20,7 @@ from dashboard.buffers import SeriesBuffer
 from dashboard.feed import RobotFeed
 from dashboard.html import (
     PALETTE,
+    ROBOT_TIME_LABEL,
     adaptive_table_html,
     health_html,
     joint_labels,
@@ -94,9 +95,12 @@ class TimePlot:
         series: list[viser.uplot.Series] = [{"label": "s before newest"}]
         for i, label in enumerate(labels):
             series.append({"label": label, "stroke": PALETTE[i % len(PALETTE)], "width": 1.25})
+        # the robot time of each row, not drawn (its own scale, hidden): the legend shows it
+        # under the cursor, and a reader of the page sees the chart advance in it
+        series.append({"label": ROBOT_TIME_LABEL, "show": False, "scale": "robot_time"})
         empty = np.zeros(0)
         self.handle = gui.add_uplot(
-            data=(empty, *(empty for _ in labels)),
+            data=(empty, *(empty for _ in labels), empty),
             series=tuple(series),
             title=title,
             scales=self._scales(),
@@ -127,13 +131,14 @@ class TimePlot:
         if k == 0:
             # Cleared as one row of NaN, never as empty arrays (an empty push made viser's
             # auto-scaled range NaN for good; with the fixed range it is only kept tidy).
-            x = np.zeros(1)
+            x, t = np.zeros(1), np.full(1, math.nan)
             values = np.full((1, values.shape[1]), math.nan)
         else:
             x = t - last
         self._len, self._last_t = k, last
         y = values * self.scale if self.scale != 1.0 else values
-        self.handle.data = (x, *(np.ascontiguousarray(y[:, j]) for j in range(y.shape[1])))
+        columns = (np.ascontiguousarray(y[:, j]) for j in range(y.shape[1]))
+        self.handle.data = (x, *columns, np.ascontiguousarray(t, dtype=np.float64))
         return True
 
     def remove(self) -> None:

@@ -211,12 +211,12 @@ def _finite(values: Any) -> list[float]:
     return out
 
 
-# ---------------------------------------------------------------- the 3D scene
-
-
 def _present(**fields: Any) -> dict[str, Any]:
     """The fields that are not ``None`` (optional message fields the sender left out)."""
     return {k: v for k, v in fields.items() if v is not None}
+
+
+# ---------------------------------------------------------------- the 3D scene
 
 
 def _pose(pos: FloatArray, wxyz: FloatArray) -> Pose:

@@ -137,16 +137,16 @@ def periodicity(
     starts_ns: Sequence[int], search_ns: tuple[int, int] = HOST_PERIOD_NS
 ) -> dict[str, Any] | None:
     """Whether stalls keep to a fixed phase of one period: for each trial period in
-    ``search_ns`` (steps small enough that the phase drifts < 0.5 ms from the first stall to
-    the last), the
-    mean resultant length R of the stalls' phases (1: all at one phase; for n stalls at
-    random phases the largest R over K trials is about sqrt(ln K / n)). Returns the best
-    period, its R, n and that chance level; None with fewer than 10 stalls.
+    ``search_ns`` (in steps small enough that the phase drifts < 0.5 ms from the first
+    stall to the last), the mean resultant length R of the stalls' phases (1: all at one
+    phase; for n stalls at random phases the largest R over K trials is about
+    sqrt(ln K / n)). Returns the best period, its R, n and that chance level; None with
+    fewer than 10 stalls.
 
     Measured on this project's 2-core VM, 40 s of two bare spinners, no other process: 173
     stalls ≥ 500 µs, R = 0.94 at 99.996 ms (chance 0.2), nearly all within 2 ms of one phase:
-    the host takes the vCPUs at a 10 Hz grid of its own; the loop's misses kept to such a
-    grid too.
+    the host takes the vCPUs on a 10 Hz grid of its own. Under a soak, the robot's slow
+    ticks (a command at or after its deadline) kept to such a grid too.
     """
     import numpy as np  # not in the spinner's import path
 

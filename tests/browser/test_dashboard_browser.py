@@ -19,6 +19,7 @@ import zenoh
 from playwright.sync_api import Page
 
 from dashboard.headless import last_page_memory, page_memory_line, page_plots_line, plots_at_end
+from dashboard.html import ROBOT_TIME_LABEL
 from rabic_contract.codec import decode_state, decode_telemetry
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import TelemetryMsg
@@ -37,6 +38,7 @@ _CHART_JS = """(prefix) => {
     const el = u.chart.root.querySelector('.u-title');
     const title = el ? el.textContent : '';
     if (title.startsWith(prefix)) return {title, data: u.chart.data.map((a) => Array.from(a)),
+                                           series: u.chart.series.map((s) => s.label),
                                            scale_x: [u.chart.scales.x.min, u.chart.scales.x.max]};
   }
   return null;
@@ -183,66 +185,48 @@ def test_page_renders_the_robot_in_3d(
     assert int(memory["dom_nodes"] or 0) > 50, memory  # the panels, plots and banner
 
 
-def _by_anchor(
-    c: dict[str, Any], msgs: list[TelemetryMsg], row: Callable[[TelemetryMsg], Any]
-) -> dict[int, Any]:
-    """The telemetry message of each plotted point of chart ``c``, whose x is seconds before
-    its newest point: the newest is the message whose ``row`` it shows, the others are at
-    that time plus their x."""
+def _by_time(c: dict[str, Any], msgs: list[TelemetryMsg]) -> dict[int, TelemetryMsg]:
+    """The telemetry message of each plotted point of chart ``c``, by the robot time in its
+    last, hidden series (checked against x: seconds before the newest point)."""
+    x, t = c["data"][0], c["data"][-1]
+    assert c["series"][-1] == ROBOT_TIME_LABEL
+    assert x == pytest.approx([ti - t[-1] for ti in t], abs=1e-9)
     by_time = {round(m.time_s, 6): m for m in msgs}
-    newest = [c["data"][1 + j][-1] for j in range(len(c["data"]) - 1)]
-    anchors = [m for m in msgs if np.allclose(row(m), newest, atol=1e-6)]
-    assert anchors, "the newest plotted point is no telemetry message's"
-    t_newest = anchors[-1].time_s
-    x = c["data"][0]
-    found = {}
-    for i in range(len(x)):
-        m = by_time.get(round(t_newest + x[i], 6))
-        if m is not None:
-            found[i] = m
-    return found
+    return {i: by_time[round(ti, 6)] for i, ti in enumerate(t) if round(ti, 6) in by_time}
 
 
 def test_plots_advance_and_match_telemetry(
     start_stack: Callable[..., Stack], page: Page, zsession: zenoh.Session
 ) -> None:
-    """Tracking-error plots advance between two reads; their values are the telemetry's, at
-    their times before the newest (x: seconds before it, on the fixed range [-10, 0])."""
+    """Tracking-error plots advance between two reads; their values are the telemetry's at
+    the robot times of their hidden series (x: seconds before the newest, on [-10, 0])."""
     tel = Collector(decode_telemetry)
     sub = zsession.declare_subscriber(RobotKeys.for_robot("fr3").telemetry, tel)
     stack = start_stack()
     open_dashboard(page, stack.url)
     first = wait_chart(page, "θr − θ", lambda c: len(c["data"][0]) >= 10, "θr − θ plot data")
-    second = wait_chart(
-        page, "θr − θ", lambda c: c["data"][1] != first["data"][1], "the θr − θ plot to advance"
-    )
+    t_first = first["data"][-1][-1]
+    second = wait_chart(page, "θr − θ", lambda c: c["data"][-1][-1] > t_first, "the θr − θ plot to advance")
     assert second["data"][0][-1] == 0.0 and min(second["data"][0]) >= -10.0
     assert second["scale_x"] == [-10.0, 0.0], "the x range is fixed, not fitted to the data"
     e_d = chart(page, "θd − θ")
     assert e_d is not None
     sub.undeclare()
     msgs = tel.snapshot()
-    matched = _by_anchor(second, msgs, lambda m: 1e3 * np.asarray(m.e_rad))
-    x = second["data"][0]
-    recent = [i for i in matched if i >= len(x) - 25]
+    matched = _by_time(second, msgs)
+    recent = [i for i in matched if i >= len(second["data"][0]) - 25]
     for i in recent:
         m = matched[i]
         e_r_mrad = [second["data"][1 + j][i] for j in range(m.dof)]
         assert e_r_mrad == pytest.approx(1e3 * np.asarray(m.e_rad), abs=1e-6)
     assert len(recent) >= 10, f"only {len(recent)} of the last plotted points match a telemetry message"
-
     # θd − θ = θd − θr + e (RABIC), at the same telemetry times.
-    def e_d_of(m: TelemetryMsg) -> Any:
-        if m.theta_r_rad is None:
-            return np.full(m.dof, np.nan)
-        return 1e3 * (np.asarray(m.theta_d_rad) - np.asarray(m.theta_r_rad) + np.asarray(m.e_rad))
-
-    on_e_d = _by_anchor(e_d, msgs, e_d_of)
     checked = 0
-    for i, m in on_e_d.items():
+    for i, m in _by_time(e_d, msgs).items():
         if i < len(e_d["data"][0]) - 10 or m.theta_r_rad is None:
             continue
-        assert [e_d["data"][1 + j][i] for j in range(m.dof)] == pytest.approx(e_d_of(m), abs=1e-6)
+        want = 1e3 * (np.asarray(m.theta_d_rad) - np.asarray(m.theta_r_rad) + np.asarray(m.e_rad))
+        assert [e_d["data"][1 + j][i] for j in range(m.dof)] == pytest.approx(want, abs=1e-6)
         checked += 1
     assert checked >= 5
     # what the soak checks at the end: every chart on screen draws and advances

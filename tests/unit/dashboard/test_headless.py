@@ -43,15 +43,15 @@ def test_the_soak_reports_the_page_heap_floor_of_the_first_and_last_third() -> N
     assert page_memory_change(rows[:2], 60.0) is None
 
 
-def _chart(title: str, version: float | None, *, shown: bool = True, drawn_px: int = 900) -> dict[str, Any]:
-    """A chart's reading; ``version`` grows when the chart got new data (None: no data)."""
+def _chart(title: str, t_last: float | None, *, shown: bool = True, drawn_px: int = 900) -> dict[str, Any]:
+    """A chart's reading; ``t_last``: its newest row's robot time (None: no data)."""
     return {
         "title": title,
         "shown": shown,
-        "points": 0 if version is None else 500,
-        "finite": 0 if version is None else 3500,
-        "x_last": None if version is None else 0.0,
-        "version": version,
+        "points": 0 if t_last is None else 500,
+        "finite": 0 if t_last is None else 3500,
+        "x_last": None if t_last is None else 0.0,
+        "t_last": t_last,
         "drawn_px": drawn_px,
     }
 
@@ -84,7 +84,7 @@ def test_charts_that_advance_and_draw_are_live_the_others_stuck() -> None:
     # and, for each stuck chart, what the page holds for it
     details = stuck_chart_lines(first, second)
     assert len(details) == 2 and details[0].startswith("browser plots at the end, stuck: θr − θ [mrad]:")
-    assert "drawn_px 0" in details[0] and "version 1802.6" in details[0]
+    assert "drawn_px 0" in details[0] and "robot time 1802.6" in details[0]
     assert plots_at_end("\n".join(details)) is None  # not taken for the summary line
 
 
@@ -102,7 +102,7 @@ def test_the_plots_watch_says_when_a_chart_stops_and_when_it_comes_back() -> Non
     out = [watch.check(r, 30.0 * i) for i, r in enumerate(readings)]
     assert out[0] == [] and out[1] == [] and out[3] == []
     assert out[2][0] == f'{PLOTS_WATCH_LINE} after 60 s: ["θr − θ [mrad]"]'
-    assert len(out[2]) == 2 and "version 40.0" in out[2][1]
+    assert len(out[2]) == 2 and "robot time 40.0" in out[2][1]
     assert out[4] == [f"{PLOTS_WATCH_LINE} after 120 s: []"]
 
 
