@@ -129,8 +129,10 @@ def stalled_periods(gaps: Iterable[tuple[int, int]], stall_ns: int, period_ns: i
 HOST_PERIOD_NS = (99_000_000, 101_000_000)
 """Where :func:`periodicity` looks for a period of the stalls [ns]: around 100 ms, the
 default period of Linux's CFS bandwidth control (``cpu.cfs_period_us``), by which a host
-caps the CPU time of a VM's vCPUs (or a container's threads). The host's clock runs a few
-ppm off the guest's, so the search is fine-grained rather than at exactly 100 ms."""
+caps the CPU time of a VM's vCPUs (or a container's threads), and a common period of
+kernel timers. Measured here, such a grid ran ~25 ppm off CLOCK_MONOTONIC (as did the
+guest's own real-time throttling timer), so the search is fine-grained rather than at
+exactly 100 ms."""
 
 
 def periodicity(
@@ -143,10 +145,13 @@ def periodicity(
     sqrt(ln K / n)). Returns the best period, its R, n and that chance level; None with
     fewer than 10 stalls.
 
-    Measured on this project's 2-core VM, 40 s of two bare spinners, no other process: 173
-    stalls ≥ 500 µs, R = 0.94 at 99.996 ms (chance 0.2), nearly all within 2 ms of one phase:
-    the host takes the vCPUs on a 10 Hz grid of its own. Under a soak, the robot's slow
-    ticks (a command at or after its deadline) kept to such a grid too.
+    Measured on this project's 2-core VM, 40 s of two bare spinners (without this module's
+    rests), no other process: 93 stalls of 0.5–10 ms, R = 0.91 at 99.998 ms (chance 0.28;
+    on a 1 s period 0.11), nearly all within a few ms of one phase; the other 80 gaps were
+    the kernel's real-time throttling (~50 ms each second). Something takes the CPUs on a
+    10 Hz grid: the host or a guest kernel timer, not told apart from inside. Under a
+    soak, the robot's slow ticks (a command at or after its deadline) kept to such a grid
+    too.
     """
     import numpy as np  # not in the spinner's import path
 
