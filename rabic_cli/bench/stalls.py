@@ -40,6 +40,7 @@ import argparse
 import gc
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -93,16 +94,22 @@ def spin(seconds: float, record_ns: int = RECORD_NS) -> tuple[list[tuple[int, in
         time.sleep(REST_NS * 1e-9)
 
 
+_STOP = [False]
+"""Set by SIGTERM in an observer process: :func:`observe` ends at its next wake-up."""
+
+
 def observe(seconds: float, late_ns: int = LATE_NS) -> tuple[list[tuple[int, int]], int, int, int]:
-    """Wake on the absolute 1 ms grid for ``seconds``; returns the wake-ups at least
-    ``late_ns`` late as ``(grid time [ns], lateness [ns])`` (the CPU was unavailable over
-    about that interval), the number of wake-ups, and the first and last grid time [ns]."""
+    """Wake on the absolute 1 ms grid for ``seconds`` (or until :data:`_STOP` is set);
+    returns the wake-ups at least ``late_ns`` late as ``(grid time [ns], lateness [ns])``
+    (the CPU was unavailable over about that interval), the number of wake-ups, and the
+    first and last grid time [ns]."""
     now = time.monotonic_ns
     late: list[tuple[int, int]] = []
     t = t_first = now() + PERIOD_NS
     t_end = t + int(seconds * 1e9)
     n = 0
-    while t < t_end:
+    stop = _STOP
+    while t < t_end and not stop[0]:
         d = t - now()
         if d > 0:
             time.sleep(d * 1e-9)
@@ -302,14 +309,38 @@ class Observed:
     span_ns: tuple[int, int]
     rt: bool
 
+    def stalls_between(self, t0_ns: int, t1_ns: int, min_ns: int = 0) -> list[tuple[int, int, int]]:
+        """The observed stalls of at least ``min_ns`` that overlap ``[t0_ns, t1_ns]``
+        (monotonic clock), as ``(cpu, start [ns], length [ns])``, oldest first."""
+        found = [
+            (cpu, t - lateness, lateness)
+            for cpu, gaps in self.late_by_cpu.items()
+            for t, lateness in gaps
+            if lateness >= min_ns and t - lateness <= t1_ns and t >= t0_ns
+        ]
+        return sorted(found, key=lambda s: s[1])
+
 
 class Observers:
     """:func:`observe` on every CPU for ``seconds``, in child processes, while the caller runs
-    its loop (see the module's docstring); :meth:`result` waits for them."""
+    its loop (see the module's docstring); :meth:`result` waits for them, :meth:`stop`
+    ends them early with what they saw so far."""
 
     def __init__(self, seconds: float, cpus: Iterable[int] | None = None) -> None:
         self.seconds = seconds
         self._procs = _spawn(cpus, seconds, ["--rt", "--observe"])
+
+    def stop(self) -> Observed:
+        """End the observers now (SIGTERM: each stops at its next wake-up and reports);
+        :meth:`result` of what they saw.
+
+        Raises:
+            RuntimeError: an observer failed.
+        """
+        for p in self._procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        return self.result()
 
     def result(self) -> Observed:
         """Wait for the observers.
@@ -375,6 +406,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"stall process: SCHED_FIFO refused ({exc}): at normal priority", file=sys.stderr)
     gc.disable()  # a collection would look like a stall
     if ns.observe:
+        signal.signal(signal.SIGTERM, lambda _sig, _frame: _STOP.__setitem__(0, True))
         late, wakeups, t0, t1 = observe(ns.seconds)
         json.dump(
             {"cpu": ns.cpu, "rt": rt, "wakeups": wakeups, "t0_ns": t0, "t1_ns": t1, "gaps": late}, sys.stdout

@@ -102,6 +102,21 @@ def test_no_misses_gives_no_share() -> None:
     assert out["share_of_misses"] is None and out["share_of_periods"] == 0.0
 
 
+def test_the_stalls_overlapping_a_window_are_listed_oldest_first() -> None:
+    seen = Observed(
+        # stalls [8, 20] ms and [40, 40.3] ms on CPU 0, [25, 37] ms on CPU 1
+        late_by_cpu={0: [(20 * MS, 12 * MS), (40 * MS + 300_000, 300_000)], 1: [(37 * MS, 12 * MS)]},
+        wakeups=100,
+        span_ns=(0, 100 * MS),
+        rt=True,
+    )
+    assert seen.stalls_between(19 * MS, 30 * MS) == [(0, 8 * MS, 12 * MS), (1, 25 * MS, 12 * MS)]
+    assert seen.stalls_between(30 * MS, 50 * MS) == [(1, 25 * MS, 12 * MS), (0, 40 * MS, 300_000)]
+    assert seen.stalls_between(30 * MS, 50 * MS, min_ns=10 * MS) == [(1, 25 * MS, 12 * MS)]
+    assert seen.stalls_between(21 * MS, 24 * MS) == []  # between the stalls
+    assert seen.stalls_between(50 * MS, 60 * MS) == []
+
+
 def _can_use_fifo() -> bool:
     try:
         param = os.sched_getparam(0)
@@ -163,3 +178,27 @@ def test_the_observer_sees_a_cpu_taken_from_it() -> None:
     assert max(lateness for _, lateness in late) >= 1_500_000
     t0, t1 = seen.span_ns
     assert 1.3e9 <= t1 - t0 <= 1.6e9
+
+
+@pytest.mark.skipif(not _can_use_fifo(), reason="needs SCHED_FIFO (root or CAP_SYS_NICE)")
+def test_observers_stopped_early_report_what_they_saw() -> None:
+    """Observers asked for a minute and stopped after ~1 s end at once with that second's
+    wake-ups, the hog's stalls on CPU 0 among them."""
+    import time
+
+    hog = subprocess.Popen([sys.executable, "-c", HOG.replace("param(90)", "param(95)"), "0", "60"])
+    try:
+        observers = Observers(60.0, cpus=[0])
+        time.sleep(1.5)  # what they watch: a second and a half of the hog (not a wait on an event)
+        t = time.monotonic()
+        seen = observers.stop()
+        stopped_in = time.monotonic() - t
+    finally:
+        hog.kill()
+        hog.wait(timeout=30)
+    assert stopped_in < 5.0
+    assert seen.rt
+    assert 200 <= seen.wakeups <= 1600  # the second after start-up, not the minute
+    assert len(seen.late_by_cpu[0]) >= 3
+    t0, t1 = seen.span_ns
+    assert seen.stalls_between(t0, t1, min_ns=1_500_000)
