@@ -41,7 +41,7 @@ from dashboard.headless import END_DEAD_LINE, END_LIVE_LINE, last_page_memory, p
 from rabic_cli.bench.results import LoopBenchConfig, loop_children, write_json
 from rabic_cli.bench.soak_report import goals, row_line, summarize, summary_lines, write_figure
 from rabic_cli.bench.soak_watch import EstimatePeaks, HealthTally, ProcessSampler, RecordingTail, SeqCount
-from rabic_cli.bench.stalls import measure_stalls
+from rabic_cli.bench.stalls import Observed, Observers, measure_stalls, stalls_at_trip
 from rabic_contract.client import control_request
 from rabic_contract.errors import ParameterError
 from rabic_contract.keys import RobotKeys
@@ -82,6 +82,10 @@ class SoakConfig:
         stall_s: measure the machine's own stalls (:mod:`rabic_cli.bench.stalls`) this long
             before the run and again after it [s]; 0: not at all. Over half an hour the
             machine changes: the two brackets show by how much.
+        observe_stalls: watch every CPU through the run with observers above the loop
+            (:class:`~rabic_cli.bench.stalls.Observers`, ~2 % of each CPU), so that each
+            reflex trip is told apart as the machine's (a CPU stalled ≥ 10 ms around it) or
+            the software's, and each row counts the machine's long stalls.
     """
 
     minutes: float
@@ -95,6 +99,7 @@ class SoakConfig:
     rt: bool = True
     logs: Path | None = None
     stall_s: float = 20.0
+    observe_stalls: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.minutes) and self.minutes > 0):
@@ -151,6 +156,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=20.0,
         help="measure the machine's own stalls this long before and after the run (0: not; default 20)",
     )
+    parser.add_argument(
+        "--no-observe-stalls",
+        dest="observe_stalls",
+        action="store_false",
+        help="no stall observers during the run (default: one per CPU above the loop, ~2 %% of it, "
+        "to tell each reflex trip apart as the machine's or the software's)",
+    )
     parser.add_argument("--verbose", action="store_true")
 
 
@@ -168,6 +180,7 @@ def run(ns: argparse.Namespace) -> int:
         rt=ns.rt,
         logs=Path(ns.logs) if ns.logs else None,
         stall_s=ns.stall_seconds,
+        observe_stalls=ns.observe_stalls,
     )
     logs = cfg.logs_path
     logs.mkdir(parents=True, exist_ok=True)
@@ -346,6 +359,56 @@ def _row(
     return row
 
 
+OBSERVED_LONG_NS = (1_000_000, 10_000_000)
+"""Each row counts the observed stalls of at least these lengths [ns] (any CPU)."""
+
+
+def add_observed_stalls(rows: list[dict[str, Any]], t0_ns: int, seen: Observed) -> None:
+    """Add to each row the observed stalls of at least each of :data:`OBSERVED_LONG_NS`
+    that started in it (``observed_stalls_ge_ms``: ``{"1": n, "10": n}``, any CPU)."""
+    for row in rows:
+        a = t0_ns + int((row["t_end_s"] - row["seconds"]) * 1e9)
+        b = t0_ns + int(row["t_end_s"] * 1e9)
+        inside = [length for _, start, length in seen.stalls_between(a, b) if a <= start < b]
+        row["observed_stalls_ge_ms"] = {
+            f"{n // 1_000_000}": sum(1 for x in inside if x >= n) for n in OBSERVED_LONG_NS
+        }
+
+
+def observed_summary(seen: Observed, trips: list[tuple[int, int, int]], t0_ns: int) -> dict[str, Any]:
+    """What the observers saw over the run, and which reflex trips a machine stall explains
+    (:func:`~rabic_cli.bench.stalls.stalls_at_trip`)."""
+    detail = []
+    for before, trip, tick in trips:
+        found = stalls_at_trip(seen, before, trip)
+        detail.append(
+            {
+                "t_s": round((trip - t0_ns) * 1e-9, 2),
+                "tick": tick,
+                "stalls": [[cpu, round(length / 1e6, 2)] for cpu, _, length in found],
+            }
+        )
+    a, b = seen.span_ns
+    return {
+        "rt": seen.rt,
+        "observed_s": round((b - a) * 1e-9, 1),
+        "ge_ms_per_cpu": {
+            f"{n // 1_000_000}": {
+                str(cpu): sum(1 for _, lateness in gaps if lateness >= n)
+                for cpu, gaps in sorted(seen.late_by_cpu.items())
+            }
+            for n in OBSERVED_LONG_NS
+        },
+        "max_ms_per_cpu": {
+            str(cpu): round(max((x for _, x in gaps), default=0) / 1e6, 2)
+            for cpu, gaps in sorted(seen.late_by_cpu.items())
+        },
+        "trips": len(trips),
+        "trips_during_machine_stall": sum(1 for d in detail if d["stalls"]),
+        "trip_detail": detail,
+    }
+
+
 def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
     """Run the soak; print a line per row and the summary; write the PNG and the JSON.
 
@@ -367,6 +430,9 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
     recoveries_at_start = 0
     stopped_by: int | None = None
     stalls: dict[str, Any] = {}
+    observers: Observers | None = None
+    seen: Observed | None = None
+    t0 = 0
     browser: Child | None = None
     if cfg.stall_s > 0:
         print(f"soak: the machine's own stalls, {cfg.stall_s:g} s ...", flush=True)
@@ -405,6 +471,8 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
                 f"{', '.join(c.name for c in children)}; logs in {workdir}",
                 flush=True,
             )
+            if cfg.observe_stalls:  # ended at the loop's end, before anything is stopped
+                observers = Observers(cfg.minutes * 60.0 + 600.0)
             t0 = time.monotonic_ns()
             end_ns = t0 + int(cfg.minutes * 60e9)
             row_start = t0
@@ -443,6 +511,12 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
             error = str(exc)
             print(f"soak: stopped: {exc}", file=sys.stderr, flush=True)
         finally:
+            if observers is not None:
+                try:
+                    seen = observers.stop()
+                except RuntimeError as exc:
+                    print(f"soak: stall observers: {exc}", file=sys.stderr, flush=True)
+                    observers.close()
             _stop_children(children)
             for sub in subs:
                 sub.undeclare()
@@ -453,7 +527,11 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
     if cfg.record is not None and cfg.record.exists():
         print(f"soak: reading {cfg.record} back ...", flush=True)
         recording = check_recording(cfg.record)
+    if seen is not None:
+        add_observed_stalls(rows, t0, seen)
     summary = summarize(rows, cfg.warmup_s)
+    if seen is not None:
+        summary["observed_stalls"] = observed_summary(seen, tally.trips, t0)
     summary["scenario_restarts"] = {"sent": restarts_sent, "seen_in_health": tally.restarts}
     if stalls:
         summary["machine_stalls"] = stalls

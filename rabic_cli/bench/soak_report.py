@@ -207,6 +207,24 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
         ]
         if grids:
             lines.append("machine stalls on one phase of a ~100 ms period (1: all): " + " / ".join(grids))
+    seen = s.get("observed_stalls")
+    if seen:
+        counts = " / ".join(
+            f"≥ {ms} ms " + ", ".join(f"CPU {c} {n}" for c, n in per_cpu.items())
+            for ms, per_cpu in seen["ge_ms_per_cpu"].items()
+        )
+        longest = ", ".join(f"CPU {c} {v:.1f}" for c, v in seen["max_ms_per_cpu"].items())
+        lines.append(f"observed stalls over {seen['observed_s']:.0f} s: {counts}; longest ms: {longest}")
+        if seen["trips"]:
+            each = "; ".join(
+                f"{d['t_s']:.1f} s: "
+                + (", ".join(f"CPU {c} {ms:.1f} ms" for c, ms in d["stalls"]) or "no machine stall")
+                for d in seen["trip_detail"]
+            )
+            lines.append(
+                f"reflex trips during a machine stall ≥ 10 ms: {seen['trips_during_machine_stall']} "
+                f"of {seen['trips']} ({each})"
+            )
     for key, name in (("phi_abs_max", "max |φ̂|"), ("psi_max", "max ψ̂")):
         if s[key] is not None:
             d = s[key.split("_")[0] + "_drift"]

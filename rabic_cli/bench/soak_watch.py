@@ -58,7 +58,8 @@ class HealthTally:
     far as the 10 Hz samples show them (a new maximum or minimum of the robot's running
     figures, and the current values: a dip between two samples that sets no new minimum
     would be missed);
-    reflex trips as rising edges of ``reflex`` (a reflex lasts until recover or restart);
+    reflex trips as rising edges of ``reflex`` (a reflex lasts until recover or restart),
+    each also kept in :attr:`trips` with the send times of the messages around it;
     round trip: the median of the robot's 2-s window p50s, the largest window p99 (an
     upper bound of the row's p99: no window has more than 1 % above it) and the largest
     window maximum (exact: the windows overlap, every sample is in one).
@@ -73,6 +74,9 @@ class HealthTally:
         self._row_start = (0, 0)
         self.restarts = 0
         self.rejected = 0
+        self.trips: list[tuple[int, int, int]] = []
+        """Every reflex trip: the robot's send time [ns] of the last health message before it
+        (its first message's minus 0.1 s when none), of the first with it, and that one's tick."""
 
     @property
     def last(self) -> HealthMsg | None:
@@ -119,6 +123,8 @@ class HealthTally:
         r.success_rate_min = min(r.success_rate_min, h.success_rate_low)
         if h.reflex and not (prev is not None and prev.reflex):
             r.reflex_trips += 1
+            before = prev.t_send_ns if prev is not None else h.t_send_ns - 100_000_000
+            self.trips.append((before, h.t_send_ns, h.tick))
         if h.rtt_us.count:
             r.rtt_p50_us.append(h.rtt_us.p50_us)
             r.rtt_p99_us = max(r.rtt_p99_us, h.rtt_us.p99_us)

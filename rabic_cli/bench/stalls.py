@@ -94,6 +94,16 @@ def spin(seconds: float, record_ns: int = RECORD_NS) -> tuple[list[tuple[int, in
         time.sleep(REST_NS * 1e-9)
 
 
+REFLEX_STALL_NS = 10_000_000
+"""A CPU unavailable this long, to an observer above the loop, is a machine stall that can
+explain a communication reflex: half of the 20 cycles without a command that trip it (the
+rest of the run is the command path catching up). Stalls this long are rare here (the
+longest of the machine's ≥ 500 µs stalls measured by `rabic bench loop` were 6-8 ms)."""
+TRIP_MARGIN_NS = 30_000_000
+"""The miss run that trips a reflex starts ~20 ms before the trip, which lies between two
+health messages: :func:`stalls_at_trip` looks from this long before the last health message
+without the reflex."""
+
 _STOP = [False]
 """Set by SIGTERM in an observer process: :func:`observe` ends at its next wake-up."""
 
@@ -363,6 +373,14 @@ class Observers:
     def close(self) -> None:
         """Kill observers still running (after an error)."""
         _kill(self._procs)
+
+
+def stalls_at_trip(seen: Observed, before_ns: int, trip_ns: int) -> list[tuple[int, int, int]]:
+    """The observed stalls of at least :data:`REFLEX_STALL_NS` that can explain a reflex
+    tripped between the robot's health messages sent at ``before_ns`` (no reflex yet) and
+    ``trip_ns`` (the reflex), as :meth:`Observed.stalls_between` lists them: none means the
+    machine did not take a CPU long enough, and the loop's own software tripped it."""
+    return seen.stalls_between(before_ns - TRIP_MARGIN_NS, trip_ns, REFLEX_STALL_NS)
 
 
 def miss_coincidence(miss_ns: Sequence[int], seen: Observed, period_ns: int = PERIOD_NS) -> dict[str, Any]:

@@ -10,9 +10,10 @@ benchmark's goal is 0.1 %).
 What the software cannot keep is a machine that takes a CPU away: on a VM a vCPU the host
 holds for 20 ms trips the reflex of any 1 kHz loop, as it would a real FR3's. So observers
 above the loop's priority (:class:`~rabic_cli.bench.stalls.Observers`) watch every CPU
-through each attempt. A reflex with no CPU stalled for at least :data:`MACHINE_STALL_NS`
-around it fails the test at once; one during such a stall is reported as a warning and the
-attempt repeated once, with a fresh page load (a second such stall fails it too).
+through each attempt. A reflex with no CPU stalled for at least 10 ms around it
+(:func:`~rabic_cli.bench.stalls.stalls_at_trip`) fails the test at once; one during such a
+stall is reported as a warning and the attempt repeated once, with a fresh page load (a
+second such stall fails it too).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import pytest
 import zenoh
 from playwright.sync_api import Browser
 
-from rabic_cli.bench.stalls import Observed, Observers
+from rabic_cli.bench.stalls import REFLEX_STALL_NS, Observed, Observers, stalls_at_trip
 from rabic_contract.client import control_request
 from rabic_contract.codec import decode_health
 from rabic_contract.keys import RobotKeys
@@ -35,22 +36,13 @@ from tests.integration.conftest import Collector
 pytestmark = pytest.mark.browser
 
 PAGE_SECONDS = 20.0
-MACHINE_STALL_NS = 10_000_000
-"""A CPU unavailable this long, to an observer above the loop, is a machine stall that can
-explain a reflex: half of the 20 cycles without a command that trip it (the rest of the run
-is the command path catching up). Stalls this long are rare here (the longest of the
-machine's ≥ 500 µs stalls measured by `rabic bench loop` were 6-8 ms)."""
-TRIP_MARGIN_NS = 30_000_000
-"""The miss run that trips the reflex starts ~20 ms before the trip, which lies between two
-health messages: stalls are looked for from this long before the last health message
-without the reflex."""
 
 
 def _first_trip(health: list[HealthMsg], after_seq: int) -> tuple[HealthMsg, HealthMsg] | None:
     """The last health message without a reflex and the first with one, after ``after_seq``."""
     prev = None
     for h in health:
-        if h.seq > after_seq and h.reflex and prev is not None:
+        if h.seq > after_seq and h.reflex and prev is not None and not prev.reflex:
             return prev, h
         prev = h
     return None
@@ -101,11 +93,11 @@ def test_rabic_up_defaults_keep_deadlines_with_a_browser_on_the_page(
         if trip is None:
             break
         prev, first = trip
-        stalls = seen.stalls_between(prev.t_send_ns - TRIP_MARGIN_NS, first.t_send_ns, MACHINE_STALL_NS)
+        stalls = stalls_at_trip(seen, prev.t_send_ns, first.t_send_ns)
         where = ", ".join(f"CPU {cpu} {length / 1e6:.1f} ms" for cpu, _, length in stalls)
         assert stalls, (
             f"reflex {first.reflex_reason} (by tick {first.tick}) with a browser on the page, and "
-            f"no CPU stalled ≥ {MACHINE_STALL_NS / 1e6:.0f} ms around it "
+            f"no CPU stalled ≥ {REFLEX_STALL_NS / 1e6:.0f} ms around it "
             f"(observers at real-time priority: {seen.rt})"
         )
         assert attempt == 1, f"a second reflex during a machine stall ({where}): the machine stalls too often"

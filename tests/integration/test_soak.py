@@ -119,3 +119,15 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
             assert 0.0 <= cpu["lost_fraction"] < 0.5, m
         assert 0.0 <= m["stalled_period_rate"] <= 1.0, m
     assert "machine stalls ≥ 500 µs" in soak.output()
+
+    # the observers above the loop watched the whole run; each trip is told apart
+    seen = summary["observed_stalls"]
+    assert seen["rt"] is True, seen
+    assert MINUTES * 60 * 0.95 <= seen["observed_s"] <= MINUTES * 60 + 30, seen
+    assert seen["trips"] >= summary["reflex_trips"] and len(seen["trip_detail"]) == seen["trips"], seen
+    assert set(seen["ge_ms_per_cpu"]) == {"1", "10"}, seen
+    for r in rows:
+        assert set(r["observed_stalls_ge_ms"]) == {"1", "10"}, r
+    long_in_rows = sum(r["observed_stalls_ge_ms"]["1"] for r in rows)
+    assert long_in_rows <= sum(seen["ge_ms_per_cpu"]["1"].values()), (long_in_rows, seen)
+    assert "observed stalls over" in soak.output()

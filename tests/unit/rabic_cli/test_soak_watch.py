@@ -11,8 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
+from rabic_cli.bench.soak import add_observed_stalls, observed_summary
 from rabic_cli.bench.soak_report import drift, rss_growth
 from rabic_cli.bench.soak_watch import EstimatePeaks, HealthTally, RecordingTail, SeqCount
+from rabic_cli.bench.stalls import Observed
 from rabic_contract.clock import LatencySummary
 from rabic_contract.codec import encode_health, encode_state, encode_telemetry
 from rabic_contract.messages import HealthMsg, StateMsg, TelemetryMsg
@@ -179,3 +181,32 @@ def test_a_soak_keeps_its_logs_next_to_its_figure_unless_told_where() -> None:
     assert SoakConfig(minutes=1, png_path=Path("f/a.png")).logs_path == Path("f/a-logs")
     assert SoakConfig(minutes=1).logs_path == Path("soak-fr3-logs")
     assert SoakConfig(minutes=1, logs=Path("/tmp/x")).logs_path == Path("/tmp/x")
+
+
+def test_each_trip_is_kept_with_the_messages_around_it_and_told_apart() -> None:
+    ms = 1_000_000
+    t = HealthTally()
+    t.on_payload(_health(seq=1, cycles=100, t_send_ns=1000 * ms, tick=1000))
+    t.on_payload(_health(seq=2, cycles=200, t_send_ns=1100 * ms, tick=1100, reflex=True, reflex_reason="x"))
+    t.on_payload(_health(seq=3, cycles=300, t_send_ns=1200 * ms, tick=1200, reflex=True, reflex_reason="x"))
+    t.on_payload(_health(seq=4, cycles=400, t_send_ns=5000 * ms, tick=5000))
+    t.on_payload(_health(seq=5, cycles=500, t_send_ns=5100 * ms, tick=5100, reflex=True, reflex_reason="x"))
+    assert t.trips == [(1000 * ms, 1100 * ms, 1100), (5000 * ms, 5100 * ms, 5100)]  # rising edges only
+    seen = Observed(
+        # a 25 ms stall on CPU 0 just before the first trip, a 3 ms one on CPU 1 before the second
+        late_by_cpu={0: [(1080 * ms, 25 * ms)], 1: [(5090 * ms, 3 * ms)]},
+        wakeups=6000,
+        span_ns=(0, 6000 * ms),
+        rt=True,
+    )
+    out = observed_summary(seen, t.trips, t0_ns=0)
+    assert out["trips"] == 2 and out["trips_during_machine_stall"] == 1
+    assert out["trip_detail"] == [
+        {"t_s": 1.1, "tick": 1100, "stalls": [[0, 25.0]]},
+        {"t_s": 5.1, "tick": 5100, "stalls": []},
+    ]
+    assert out["ge_ms_per_cpu"] == {"1": {"0": 1, "1": 1}, "10": {"0": 1, "1": 0}}
+    assert out["max_ms_per_cpu"] == {"0": 25.0, "1": 3.0}
+    rows = [{"t_end_s": 3.0, "seconds": 3.0}, {"t_end_s": 6.0, "seconds": 3.0}]
+    add_observed_stalls(rows, 0, seen)
+    assert [r["observed_stalls_ge_ms"] for r in rows] == [{"1": 1, "10": 1}, {"1": 1, "10": 0}]
