@@ -16,6 +16,15 @@ from rabic_contract.limits import TorqueLimiter
 
 FloatArray = NDArray[np.float64]
 
+ROUNDING_SLACK_Nm = 1e-5
+"""A request this close to a rate bound passes unchanged [Nm]. The robot reports the torque
+it applied (``tau_J_d``) in single precision (franky-sim's is float32-exact in every cycle;
+float32 resolves ~8e-6 Nm at 87 Nm), and a controller that limits its rate from that
+``tau_J_d``, as libfranka's own limiter and this project's controller do, lands on a bound
+that differs from the bridge's (from the torque sent, in double precision) by that rounding.
+Clipping such a request changed a command by 1e-7 Nm for nothing (seen once in the bridge
+test; a request beyond the bound by more than this is clipped to the bound exactly)."""
+
 
 class TorqueShaper:
     """Turns any requested torque into one the robot accepts.
@@ -43,6 +52,10 @@ class TorqueShaper:
         self.out = np.zeros(n)
         self._hold = np.zeros(n)
         self._finite = np.zeros(n, dtype=bool)
+        self._tau_max = np.array(tau_max_Nm, dtype=np.float64)
+        self._diff = np.zeros(n)
+        self._near = np.zeros(n, dtype=bool)
+        self._inside = np.zeros(n, dtype=bool)
         self.limited = False
         self.guarded = 0
 
@@ -81,6 +94,27 @@ class TorqueShaper:
             self.guarded += 1
             np.copyto(self._hold, self._limiter.last_Nm)
             src = self._hold
-        self._limiter.limit(src, self.out)
-        self.limited = self._limiter.any_limited
+        lim = self._limiter
+        lim.limit(src, self.out)
+        if lim.any_limited:
+            self._pass_rounding(src)
+        self.limited = lim.any_limited
         return self.out
+
+    def _pass_rounding(self, src: FloatArray) -> None:
+        """Undo the clipping of the joints whose request was within :data:`ROUNDING_SLACK_Nm`
+        of the bound (and within ±τmax)."""
+        lim, near = self._limiter, self._near
+        np.subtract(self.out, src, out=self._diff)
+        np.abs(self._diff, out=self._diff)
+        np.less_equal(self._diff, ROUNDING_SLACK_Nm, out=near)
+        np.abs(src, out=self._diff)
+        np.less_equal(self._diff, self._tau_max, out=self._inside)
+        near &= self._inside
+        near &= lim.limited
+        if near.any():
+            np.copyto(self.out, src, where=near)
+            lim.set_last(self.out)
+            np.logical_not(near, out=self._inside)
+            lim.limited &= self._inside
+            lim.any_limited = bool(lim.limited.any())

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from franka_bridge.shaping import TorqueShaper
+from franka_bridge.shaping import ROUNDING_SLACK_Nm, TorqueShaper
 
 TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
 RATE = np.full(7, 1000.0)
@@ -29,6 +29,27 @@ def test_a_new_motion_ramps_from_zero_at_the_rate_limit() -> None:
         out = sh.shape(target).copy()
     np.testing.assert_allclose(out, target)
     assert not sh.limited
+
+
+def test_a_request_off_the_rate_bound_by_float32_rounding_passes_unchanged() -> None:
+    """A controller limits its rate from the robot's tau_J_d, which comes in float32: its
+    bound differs from the bridge's (from the torque sent, float64) by the rounding, and such
+    a request is sent as it is; one beyond the bound by more is clipped to it exactly."""
+    sh = _shaper()
+    sent = np.array([-4.269987956501263, 0.3, 0.0, 0.0, 0.0, 0.0, 0.0])
+    for _ in range(5):  # walk there at ≤ 1 Nm per cycle
+        sh.shape(sent)
+    np.testing.assert_array_equal(sh.last_Nm, sent)
+    ref = sent.astype(np.float32).astype(np.float64)  # what the robot reports having applied
+    request = ref - STEP  # the controller at its own rate bound: -5.269988059997559
+    out = sh.shape(request).copy()
+    np.testing.assert_array_equal(out, request)
+    assert not sh.limited
+    np.testing.assert_array_equal(sh.last_Nm, request)
+    beyond = request - np.array([STEP + 0.001, 0, 0, 0, 0, 0, 0])  # 1 mNm past the next bound
+    out = sh.shape(beyond).copy()
+    assert out[0] == request[0] - STEP and sh.limited  # clipped to the bound exactly
+    np.testing.assert_array_equal(out[1:], beyond[1:])
 
 
 def test_saturates_to_the_fr3_limits() -> None:
@@ -92,5 +113,5 @@ def test_whatever_is_requested_what_is_sent_is_finite_limited_and_rate_limited(
         out = sh.shape(np.array(req, dtype=np.float64)).copy()
         assert np.all(np.isfinite(out))
         assert np.all(np.abs(out) <= TAU_MAX)
-        assert np.all(np.abs(out - prev) <= STEP * (1 + 1e-12))
+        assert np.all(np.abs(out - prev) <= STEP * (1 + 1e-12) + ROUNDING_SLACK_Nm)
         prev = out
