@@ -255,6 +255,10 @@ def write_figure(rows: list[dict[str, Any]], path: Path, title: str) -> None:
     ax = axes[0][0]
     ax.plot(t, [r["misses"] for r in rows], marker=".", label="misses")
     ax.plot(t, [r["consecutive_misses_max"] for r in rows], marker=".", label="longest miss run")
+    if all("observed_stalls_ge_ms" in r for r in rows):  # the observers watched the run
+        for ms, style in (("1", ":"), ("10", "--")):
+            counts = [r["observed_stalls_ge_ms"][ms] for r in rows]
+            ax.plot(t, counts, style, color="tab:gray", label=f"CPU stalls ≥ {ms} ms (observed)")
     ax.set(ylabel="per row", title="deadline misses (x: reflex trips, right axis)")
     trips = ax.twinx()
     trips.plot(t, [r["reflex_trips"] for r in rows], "x", color="tab:red")
