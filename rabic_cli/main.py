@@ -11,10 +11,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import traceback
 from collections.abc import Callable, Sequence
+from typing import NoReturn
 
 from rabic_cli.common import setup_logging
 from rabic_contract.errors import RabicError
+from rabic_contract.proc import exit_code, exit_process
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -65,5 +68,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def entry() -> NoReturn:
+    """The `rabic` console script (and ``python -m rabic_cli.main``): :func:`main`, ended by
+    :func:`rabic_contract.proc.exit_process` (no interpreter teardown for Zenoh's threads to
+    abort)."""
+    try:
+        code = main()
+    except SystemExit as exc:  # argparse's errors and --help
+        code = exit_code(exc)
+    except KeyboardInterrupt:
+        code = 130
+    except BaseException:  # an unexpected error: its traceback, status 1, as Python would
+        traceback.print_exc()
+        code = 1
+    exit_process(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

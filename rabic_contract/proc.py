@@ -1,9 +1,10 @@
 """Process plumbing shared by the services, the CLI, the benchmarks and the tests: run a
-loop in a thread until a signal (:func:`run_until_signal`), and start, watch and stop child
-processes (:class:`Child`)."""
+loop in a thread until a signal (:func:`run_until_signal`), end a process that used Zenoh
+(:func:`exit_process`), and start, watch and stop child processes (:class:`Child`)."""
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import re
@@ -17,7 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any, Self
+from typing import Any, NoReturn, Self
 
 from rabic_contract.errors import RabicError
 
@@ -53,6 +54,37 @@ def run_until_signal(target: Callable[[], Any], stop: Callable[[], None], *, nam
     if "error" in result:
         raise result["error"]
     return result.get("value")
+
+
+def exit_process(code: int) -> NoReturn:
+    """End this process as a normal exit does, but without the interpreter's teardown.
+
+    Zenoh's native threads can call into Python (a late sample, dropping a callback) while
+    the interpreter finalizes; Python 3.11 ends such a thread with ``pthread_exit``, whose
+    forced unwind through Rust's frames aborts the process (SIGABRT, "FATAL: exception not
+    rethrown") after all its work is done: seen once in ~5 test-suite runs, a controller that
+    had closed its session and logged "controller stopped". So, in the order of a normal exit:
+    the non-daemon threads are joined and the ``atexit`` handlers run (logging's flush among
+    them) with the interpreter whole, the standard streams are flushed, and the process ends
+    with ``os._exit(code)``. For a program's entry point only (never inside a library call).
+    """
+    main = threading.main_thread()
+    for t in threading.enumerate():
+        if t is not main and not t.daemon and t is not threading.current_thread():
+            t.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
+
+def exit_code(exc: SystemExit) -> int:
+    """The exit status ``sys.exit(arg)`` gives (a message is printed to stderr, status 1)."""
+    if exc.code is None or isinstance(exc.code, int):
+        return int(exc.code or 0)
+    print(exc.code, file=sys.stderr)
+    return 1
 
 
 def rabic_argv(*args: str) -> list[str]:

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from rabic_contract.clock import summarize_us, wait_until
-from rabic_contract.proc import Child, stop_all
+from rabic_contract.proc import Child, exit_process, stop_all
 from rabic_contract.rt import RealtimeConfig, RealtimeScope, parse_cpus
 
 STATE_KEY = "rabic/floor/state"
@@ -184,4 +184,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_process(main())  # a Zenoh process: no interpreter teardown (see exit_process)

@@ -110,9 +110,10 @@ _STOP = [False]
 
 def observe(seconds: float, late_ns: int = LATE_NS) -> tuple[list[tuple[int, int]], int, int, int]:
     """Wake on the absolute 1 ms grid for ``seconds`` (or until :data:`_STOP` is set);
-    returns the wake-ups at least ``late_ns`` late as ``(grid time [ns], lateness [ns])``
-    (the CPU was unavailable over about that interval), the number of wake-ups, and the
-    first and last grid time [ns]."""
+    returns the wake-ups at least ``late_ns`` late as ``(grid time [ns], lateness [ns])``, the
+    number of wake-ups, and the first and last grid time [ns]. A late wake-up is a stall
+    from its grid time to the wake-up, ``[t, t + lateness]``: the observer was due at ``t``
+    and got its CPU only then (the same ``(start, length)`` as a spinner's gaps)."""
     now = time.monotonic_ns
     late: list[tuple[int, int]] = []
     t = t_first = now() + PERIOD_NS
@@ -323,10 +324,10 @@ class Observed:
         """The observed stalls of at least ``min_ns`` that overlap ``[t0_ns, t1_ns]``
         (monotonic clock), as ``(cpu, start [ns], length [ns])``, oldest first."""
         found = [
-            (cpu, t - lateness, lateness)
+            (cpu, t, lateness)  # the stall [t, t + lateness] (see observe)
             for cpu, gaps in self.late_by_cpu.items()
             for t, lateness in gaps
-            if lateness >= min_ns and t - lateness <= t1_ns and t >= t0_ns
+            if lateness >= min_ns and t <= t1_ns and t + lateness >= t0_ns
         ]
         return sorted(found, key=lambda s: s[1])
 
@@ -388,7 +389,7 @@ def miss_coincidence(miss_ns: Sequence[int], seen: Observed, period_ns: int = PE
     had an observed stall on some CPU in their cycle (the period before the deadline),
     against the share of all observed periods that had one: a share of misses far above
     the share of periods says the misses are the machine's doing."""
-    intervals = [(t - lateness, t) for gaps in seen.late_by_cpu.values() for t, lateness in gaps]
+    intervals = [(t, t + lateness) for gaps in seen.late_by_cpu.values() for t, lateness in gaps]
     t0, t1 = seen.span_ns
     inside = [m for m in miss_ns if t0 + period_ns <= m <= t1]
     # a stall [a, b] overlaps the miss's cycle [m - period, m] if a <= m and b >= m - period

@@ -196,11 +196,13 @@ class TestDriver:
         self.active = True
         self.lock = threading.Lock()
         self.seq = 0
+        self.stop_at: int | None = None
 
-    def stop(self) -> None:
-        """Answer no more states; returns once a command being sent has gone out."""
+    def finish(self, n_zero: int) -> None:
+        """Answer the next ``n_zero`` states with zero torque and nothing bad, then no more
+        (the robot holds the last command through the misses that follow: zero, not 12 Nm)."""
         with self.lock:
-            self.active = False
+            self.stop_at = self.answered + n_zero
 
     def torque(self, n: int) -> np.ndarray:
         tau = np.zeros(7)
@@ -219,9 +221,16 @@ class TestDriver:
             if not self.active:
                 return
             n, s = self.answered, msg.seq
-            if n % 25 == 0:
-                self._bad(s)
-            self.pub.put(self.enc.encode(self.torque(n), s, self.seq))
+            if self.stop_at is not None:
+                if n >= self.stop_at:
+                    self.active = False
+                    return
+                tau = np.zeros(7)
+            else:
+                if n % 25 == 0:
+                    self._bad(s)
+                tau = self.torque(n)
+            self.pub.put(self.enc.encode(tau, s, self.seq))
             self.seq += 1
             self.answered = n + 1
 
@@ -260,7 +269,12 @@ def test_state_is_what_libfranka_reads_and_bad_commands_never_reach_it(
     subs.append(zsession.declare_subscriber(KEYS.state, driver))
     robot_ok(control_request(zsession, ROBOT, "test-ctl", "claim"), "claim")
     wait_for(lambda: driver.answered >= 900, 120, "900 states answered")
-    driver.stop()  # no command of the holder may arrive after its release (counted as "lease")
+    # No command of the holder may arrive after its release (it would count as "lease"): it
+    # ends on zero torque, then the robot runs 20 cycles with no command (none in flight).
+    driver.finish(50)
+    wait_for(lambda: not driver.active, 30, "the driver's last zero torques")
+    seq_done = health.snapshot()[-1].seq
+    last_health(health, lambda h: h.seq > seq_done and h.consecutive_misses >= 20, 10, "20 idle cycles")
     robot_ok(control_request(zsession, ROBOT, "test-ctl", "release"), "release")
     bridge.wait_output("safe stop (released) done", 60)
     h = last_health(health, lambda h: all(h.rejected.get(r, 0) for r in driver.bad), 10, "rejections")

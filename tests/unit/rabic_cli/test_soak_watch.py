@@ -194,7 +194,7 @@ def test_each_trip_is_kept_with_the_messages_around_it_and_told_apart() -> None:
     assert t.trips == [(1000 * ms, 1100 * ms, 1100), (5000 * ms, 5100 * ms, 5100)]  # rising edges only
     seen = Observed(
         # a 25 ms stall on CPU 0 just before the first trip, a 3 ms one on CPU 1 before the second
-        late_by_cpu={0: [(1080 * ms, 25 * ms)], 1: [(5090 * ms, 3 * ms)]},
+        late_by_cpu={0: [(1055 * ms, 25 * ms)], 1: [(5087 * ms, 3 * ms)]},  # (start, length)
         wakeups=6000,
         span_ns=(0, 6000 * ms),
         rt=True,

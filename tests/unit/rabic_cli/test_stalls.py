@@ -3,6 +3,7 @@ arithmetic, and a real spinner that must see a CPU taken from it."""
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import subprocess
@@ -76,7 +77,7 @@ def test_stalls_on_a_host_grid_are_found_and_random_ones_are_not() -> None:
 def test_misses_are_matched_with_the_stalls_in_their_cycle() -> None:
     seen = Observed(
         # wake-ups (grid time, lateness): stalls over [9.4, 10] ms on CPU 0, [49, 52] ms on CPU 1
-        late_by_cpu={0: [(10 * MS, 600_000)], 1: [(52 * MS, 3 * MS)]},
+        late_by_cpu={0: [(9 * MS + 400_000, 600_000)], 1: [(49 * MS, 3 * MS)]},
         wakeups=100,
         span_ns=(0, 100 * MS),
         rt=True,
@@ -105,7 +106,7 @@ def test_no_misses_gives_no_share() -> None:
 def test_the_stalls_overlapping_a_window_are_listed_oldest_first() -> None:
     seen = Observed(
         # stalls [8, 20] ms and [40, 40.3] ms on CPU 0, [25, 37] ms on CPU 1
-        late_by_cpu={0: [(20 * MS, 12 * MS), (40 * MS + 300_000, 300_000)], 1: [(37 * MS, 12 * MS)]},
+        late_by_cpu={0: [(8 * MS, 12 * MS), (40 * MS, 300_000)], 1: [(25 * MS, 12 * MS)]},
         wakeups=100,
         span_ns=(0, 100 * MS),
         rt=True,
@@ -178,6 +179,48 @@ def test_the_observer_sees_a_cpu_taken_from_it() -> None:
     assert max(lateness for _, lateness in late) >= 1_500_000
     t0, t1 = seen.span_ns
     assert 1.3e9 <= t1 - t0 <= 1.6e9
+
+
+HOG_TIMED = """
+import json, os, sys, time
+os.sched_setaffinity(0, {int(sys.argv[1])})
+os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(95))  # above the observers' 90
+busy = []
+t_end = time.monotonic() + float(sys.argv[2])
+while time.monotonic() < t_end:
+    time.sleep(0.05)
+    a = time.monotonic_ns()
+    while time.monotonic_ns() < a + 3_000_000:  # take the CPU for 3 ms
+        pass
+    busy.append((a, time.monotonic_ns()))
+print(json.dumps(busy))
+"""
+
+
+@pytest.mark.skipif(not _can_use_fifo(), reason="needs SCHED_FIFO (root or CAP_SYS_NICE)")
+def test_an_observed_stall_lies_where_the_cpu_was_taken() -> None:
+    """Each stall the observer reports, ``[start, start + length]``, lies inside one of the
+    hog's own busy intervals (it logs them): the observer was due while the hog ran and woke
+    when it stopped. (Read as ``[t - lateness, t]``, the stalls would start up to 3 ms before
+    the hog did.)"""
+    hog = subprocess.Popen([sys.executable, "-c", HOG_TIMED, "0", "2.5"], stdout=subprocess.PIPE, text=True)
+    try:
+        seen = Observers(1.5, cpus=[0]).result()
+        out, _ = hog.communicate(timeout=60)
+    finally:
+        hog.kill()
+        hog.wait(timeout=30)
+    busy = [(int(a), int(b)) for a, b in json.loads(out)]
+    t0, t1 = seen.span_ns
+    stalls = seen.stalls_between(t0, t1, min_ns=1_500_000)
+    assert len(stalls) >= 5  # of the ~28 the hog made in the observed 1.5 s (generous)
+    slack = 300_000  # the observer's own wake-up latency [ns]
+    for _, start, length in stalls:
+        assert any(a - slack <= start and start + length <= b + slack for a, b in busy), (
+            start,
+            length,
+            [(a, b) for a, b in busy if abs(a - start) < 10_000_000],
+        )
 
 
 @pytest.mark.skipif(not _can_use_fifo(), reason="needs SCHED_FIFO (root or CAP_SYS_NICE)")
