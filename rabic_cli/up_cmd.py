@@ -14,6 +14,7 @@ from types import FrameType
 
 import zenoh
 
+from rabic_cli.common import wait_recorder
 from rabic_contract.codec import decode_health
 from rabic_contract.errors import DecodeError
 from rabic_contract.keys import RobotKeys
@@ -25,16 +26,11 @@ from rabic_contract.zenoh_config import (
     ZenohOptions,
     add_zenoh_arguments,
     open_session,
-    wait_matched,
     zenoh_argv,
 )
 from rabic_scenarios.catalog import scenario_for
 
 log = logging.getLogger("rabic.up")
-
-RECORDER_READY_TIMEOUT_S = 30.0
-"""How long `rabic up --record` waits for the recorder's subscriptions before it starts
-the controller [s] (its imports take seconds on a loaded machine)."""
 
 
 @dataclass(frozen=True)
@@ -123,24 +119,6 @@ def summary_lines(h: HealthMsg | None, seconds: float) -> list[str]:
     ]
 
 
-def _wait_recorder(session: zenoh.Session, robot: str, recorder: Child) -> None:
-    """Until the recorder subscribes to the robot's states (the controller starts after
-    it, so the recording holds the controller's whole run: on a loaded machine the
-    recorder's start-up took ~0.5 s longer than the robot's, and the first commands went
-    unrecorded)."""
-    pub = session.declare_publisher(RobotKeys.for_robot(robot).state)  # never put: only matched
-    try:
-        subscribed = wait_matched(pub, RECORDER_READY_TIMEOUT_S, give_up=lambda: not recorder.alive())
-        if not subscribed and recorder.alive():  # (if it exited, the loop below stops everything)
-            log.warning(
-                "the recorder did not subscribe within %.0f s: starting the controller anyway "
-                "(the recording may miss its start)",
-                RECORDER_READY_TIMEOUT_S,
-            )
-    finally:
-        pub.undeclare()
-
-
 def up(cfg: UpConfig) -> int:
     """Start everything, print what runs where, stop all cleanly on a signal."""
     scenario = scenario_for(cfg.model, cfg.scenario)
@@ -227,7 +205,7 @@ def up(cfg: UpConfig) -> int:
                 if c.name == "emulator":
                     time.sleep(0.2)  # let the hub listen first (the others retry anyway)
                 if c is recorder:
-                    _wait_recorder(session, robot, recorder)
+                    wait_recorder(session, robot, recorder)
             print(f"rabic up: scenario {scenario.name} ({scenario.description})")
             emu = role["emulator"]
             print(f"  emulator   pid {emu.pid}: {scenario.model} robot {robot!r}, zenoh hub {hub}")

@@ -5,7 +5,8 @@ The emulator and the controller run as separate processes in real time (as in `r
 bench loop`), the scenario's trajectory running on: the FR3's scenario D sweep is
 periodic; on the WMM (scenario B.3, 6.5 s) the soak restarts the scenario each period
 through the robot's control key (``restart_scenario``), as a user would. With ``--record``
-`rabic record` writes every message to an MCAP file; with ``--dashboard`` `rabic
+`rabic record` writes every message to an MCAP file (started after the robot and subscribed
+before the controller starts, as `rabic up --record` does); with ``--dashboard`` `rabic
 dashboard` runs with a headless chromium on its page, both pinned to one CPU and niced as
 in `rabic bench loop --dashboard` (:mod:`rabic_cli.bench.dashboard`).
 
@@ -42,6 +43,7 @@ from rabic_cli.bench.results import LoopBenchConfig, loop_children, write_json
 from rabic_cli.bench.soak_report import goals, row_line, summarize, summary_lines, write_figure
 from rabic_cli.bench.soak_watch import EstimatePeaks, HealthTally, ProcessSampler, RecordingTail, SeqCount
 from rabic_cli.bench.stalls import Observed, Observers, measure_stalls, stalls_at_trip
+from rabic_cli.common import wait_recorder
 from rabic_contract.client import control_request
 from rabic_contract.errors import ParameterError
 from rabic_contract.keys import RobotKeys
@@ -444,18 +446,22 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
         ]
         recovery = _Recovery(session, cfg.model)
         try:
-            for c in children:
+            # as `rabic up --record` starts them: the robot, the recorder (subscribed), then the
+            # controller, so the recording holds the controller's whole run (a recorder that
+            # joined the running loop lost 5 commands in its first 5 ms: soak k, 2026-12-24)
+            for c in list(children):
                 c.start()
+                if c.name == "emulator" and cfg.record is not None:
+                    cfg.record.parent.mkdir(parents=True, exist_ok=True)
+                    rec = Child(
+                        "recorder",
+                        rabic_argv("record", "--robot", cfg.model, "--out", str(cfg.record), "--hub", hub),
+                        workdir / "recorder.log",
+                    )
+                    children.append(rec.start())  # (stopped with the others, whatever happens next)
+                    rec.wait_for(RECORDING_LOG, START_TIMEOUT_S)
+                    wait_recorder(session, cfg.model, rec)
             _wait_driven(tally, children, recovery, START_TIMEOUT_S)
-            if cfg.record is not None:
-                cfg.record.parent.mkdir(parents=True, exist_ok=True)
-                rec = Child(
-                    "recorder",
-                    rabic_argv("record", "--robot", cfg.model, "--out", str(cfg.record), "--hub", hub),
-                    workdir / "recorder.log",
-                )
-                children.append(rec.start())
-                rec.wait_for(RECORDING_LOG, START_TIMEOUT_S)
             if cfg.dashboard:
                 children += _start_dashboard(
                     cfg.model, hub, workdir, cfg.screenshot_path, memory_every_s=min(cfg.row_s, 60.0) / 2

@@ -92,6 +92,7 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
     # the recording, read here directly rather than through the soak's own check
     res = ReadResult()
     seqs: list[int] = []
+    first_command: int | None = None
     json_states = 0
     for msg in read_recording(mcap, res):
         if msg.kind == "state":
@@ -99,7 +100,11 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
                 seqs.append(msg.sequence)
             else:
                 json_states += 1
+        elif msg.kind == "command" and msg.raw and first_command is None:
+            first_command = msg.sequence
     assert res.complete, res.error
+    # the recorder was subscribed before the controller started: its first command (seq 0) is in
+    assert first_command == 0, first_command
     assert seqs == sorted(seqs), "states out of order in the file"
     published = seqs[-1] - seqs[0] + 1
     assert published > 0.9 * MINUTES * 60_000, published  # it recorded the whole run
