@@ -40,9 +40,11 @@ import json
 import logging
 import os
 import queue
+import struct
 import sys
 import threading
 import time
+from array import array
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,7 +55,7 @@ import msgspec
 import numpy as np
 import zenoh
 from mcap.exceptions import InvalidMagic
-from mcap.records import Channel, Message
+from mcap.records import Channel, ChunkIndex, Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -250,6 +252,82 @@ def _decode(kind: str, payload: bytes, dof: int | None) -> tuple[_Decoded, int |
 # ---------------------------------------------------------------- the MCAP file
 
 
+class PackedChunkIndexes:
+    """The MCAP writer's chunk indexes, each kept packed in one ``bytes`` until the summary
+    is written, instead of a :class:`ChunkIndex` with a dict of per-channel offsets.
+
+    The writer must hold one index per chunk until the end (the file's summary lists them).
+    With this file's ~24 channels a :class:`ChunkIndex` takes ~2.3 kB of Python objects, and
+    the recorder closes a chunk every second: 1 800 of them, ~4 MB, were most of the
+    recorder's 5.4 MB RSS growth in a 30-minute soak (2026-12-24 l). Packed: ~0.3 kB each.
+    Iterating yields equal :class:`ChunkIndex` objects in order, so the file is byte for
+    byte what mcap's own list gives (a test compares the two).
+    """
+
+    _HEAD = struct.Struct("<7QH")
+
+    def __init__(self) -> None:
+        self._packed: list[bytes] = []
+
+    def append(self, index: ChunkIndex) -> None:
+        """Keep ``index`` (what the writer does at each chunk it closes)."""
+        comp = index.compression.encode()
+        offsets = index.message_index_offsets
+        self._packed.append(
+            self._HEAD.pack(
+                index.message_start_time,
+                index.message_end_time,
+                index.chunk_start_offset,
+                index.chunk_length,
+                index.message_index_length,
+                index.compressed_size,
+                index.uncompressed_size,
+                len(offsets),
+            )
+            + bytes([len(comp)])
+            + comp
+            + array("H", offsets.keys()).tobytes()
+            + array("Q", offsets.values()).tobytes()
+        )
+
+    def __len__(self) -> int:
+        return len(self._packed)
+
+    def __iter__(self) -> Iterator[ChunkIndex]:
+        head = self._HEAD
+        for p in self._packed:
+            start, end, offset, length, mi_length, c_size, u_size, n = head.unpack_from(p)
+            k = head.size
+            comp = p[k + 1 : k + 1 + p[k]].decode()
+            k += 1 + p[k]
+            ids, offs = array("H"), array("Q")
+            ids.frombytes(p[k : k + 2 * n])
+            offs.frombytes(p[k + 2 * n : k + 10 * n])
+            yield ChunkIndex(
+                message_start_time=start,
+                message_end_time=end,
+                chunk_start_offset=offset,
+                chunk_length=length,
+                message_index_offsets=dict(zip(ids, offs, strict=True)),
+                message_index_length=mi_length,
+                compression=comp,
+                compressed_size=c_size,
+                uncompressed_size=u_size,
+            )
+
+
+def pack_chunk_indexes(writer: Writer) -> bool:
+    """Give a new ``writer`` a :class:`PackedChunkIndexes` for its chunk indexes; returns
+    whether it could (mcap 1.6 keeps them in a private list: a version that does not is
+    left as it is, with the memory it costs; a test notices)."""
+    name = "_Writer__chunk_indices"
+    current = getattr(writer, name, None)
+    if not isinstance(current, list) or current:
+        return False
+    setattr(writer, name, PackedChunkIndexes())
+    return True
+
+
 class RecordingWriter:
     """The MCAP file: a JSON and a raw channel per kind, and the taps' channels; chunks
     closed on time.
@@ -267,6 +345,7 @@ class RecordingWriter:
     ) -> None:
         self._fh = out
         self._w = Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        pack_chunk_indexes(self._w)  # ~0.3 kB per chunk held until the summary, not ~2.3 kB
         self._w.start(profile="", library="rabic-hil record")
         self._w.add_metadata(
             "rabic.clock",
