@@ -27,7 +27,7 @@ from rabic_cli.bench.results import (
     loop_figures,
     write_json,
 )
-from rabic_cli.bench.stalls import Observers, measure_stalls, miss_coincidence
+from rabic_cli.bench.stalls import Observers, measure_stalls, miss_coincidence, trips_in_loop
 from rabic_cli.bench.udp import ping
 from rabic_contract.clock import summarize_us
 from rabic_contract.proc import Child, free_port, stop_all
@@ -108,7 +108,8 @@ def measure_loop(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any]:
     extra: dict[str, Any] = {}
     if seen is not None:
         with np.load(stats) as z:
-            extra["stalls_during_loop"] = miss_coincidence(z["miss_ns"].tolist(), seen)
+            miss_ns = z["miss_ns"].tolist()
+            extra["stalls_during_loop"] = miss_coincidence(miss_ns, seen) | trips_in_loop(miss_ns, seen)
     return {
         "seconds": cfg.seconds,
         "model": cfg.model,

@@ -384,6 +384,46 @@ def stalls_at_trip(seen: Observed, before_ns: int, trip_ns: int) -> list[tuple[i
     return seen.stalls_between(before_ns - TRIP_MARGIN_NS, trip_ns, REFLEX_STALL_NS)
 
 
+def miss_runs(miss_ns: Sequence[int], length: int, period_ns: int = PERIOD_NS) -> list[tuple[int, int]]:
+    """The runs of at least ``length`` misses in consecutive cycles (deadlines, ``miss_ns``,
+    ascending, at most 1.5 periods apart), as (first, last) deadline [ns]: with ``length``
+    the robot's miss limit, the reflex trips (a run ended by skipped ticks counts apart)."""
+    runs: list[tuple[int, int]] = []
+    start = prev = None
+    n = 0
+    for m in miss_ns:
+        if prev is not None and m - prev <= period_ns * 3 // 2:
+            n += 1
+        else:
+            if start is not None and prev is not None and n >= length:
+                runs.append((start, prev))
+            start, n = m, 1
+        prev = m
+    if start is not None and prev is not None and n >= length:
+        runs.append((start, prev))
+    return runs
+
+
+def trips_in_loop(miss_ns: Sequence[int], seen: Observed, length: int = 20) -> dict[str, Any]:
+    """The loop's reflex trips (runs of ``length`` misses: :func:`miss_runs`), each with the
+    observed stalls of at least :data:`REFLEX_STALL_NS` over its cycles (from a period before
+    its first deadline to its last): none means no CPU was taken long enough to explain it."""
+    detail = []
+    for first, last in miss_runs(miss_ns, length):
+        found = seen.stalls_between(first - PERIOD_NS, last, REFLEX_STALL_NS)
+        detail.append(
+            {
+                "misses_ms": round((last - first) / 1e6 + 1, 1),
+                "stalls": [[cpu, round(n / 1e6, 2)] for cpu, _, n in found],
+            }
+        )
+    return {
+        "trips": len(detail),
+        "trips_during_machine_stall": sum(1 for d in detail if d["stalls"]),
+        "trip_detail": detail,
+    }
+
+
 def miss_coincidence(miss_ns: Sequence[int], seen: Observed, period_ns: int = PERIOD_NS) -> dict[str, Any]:
     """How many misses (each noticed at its deadline, ``miss_ns``) inside the observed span
     had an observed stall on some CPU in their cycle (the period before the deadline),

@@ -16,9 +16,11 @@ from rabic_cli.bench.stalls import (
     Observers,
     measure_stalls,
     miss_coincidence,
+    miss_runs,
     periodicity,
     stalled_periods,
     summarize,
+    trips_in_loop,
 )
 
 MS = 1_000_000
@@ -95,6 +97,29 @@ def test_misses_are_matched_with_the_stalls_in_their_cycle() -> None:
     assert out["share_of_misses"] == 0.75
     assert out["share_of_periods"] == pytest.approx((2 + 4) / 100)  # periods 9, 10 and 49-52
     assert out["late_wakeups_per_cpu"] == {"0": 1, "1": 1}
+
+
+def test_a_loop_s_reflex_trips_are_its_runs_of_misses_each_told_apart() -> None:
+    def run(start_ms: int, n: int) -> list[int]:
+        return [start_ms * MS + i * MS for i in range(n)]
+
+    misses = [*run(100, 20), 150 * MS, *run(300, 19), *run(500, 25)]
+    assert miss_runs(misses, 20) == [(100 * MS, 119 * MS), (500 * MS, 524 * MS)]
+    assert miss_runs(misses, 19) == [(100 * MS, 119 * MS), (300 * MS, 318 * MS), (500 * MS, 524 * MS)]
+    assert miss_runs([], 20) == []
+    seen = Observed(
+        # a 12 ms stall of CPU 0 inside the first run; only a 3 ms one in the last
+        late_by_cpu={0: [(105 * MS, 12 * MS)], 1: [(510 * MS, 3 * MS)]},
+        wakeups=1000,
+        span_ns=(0, 1000 * MS),
+        rt=True,
+    )
+    out = trips_in_loop(misses, seen)
+    assert out["trips"] == 2 and out["trips_during_machine_stall"] == 1
+    assert out["trip_detail"] == [
+        {"misses_ms": 20.0, "stalls": [[0, 12.0]]},
+        {"misses_ms": 25.0, "stalls": []},
+    ]
 
 
 def test_no_misses_gives_no_share() -> None:
