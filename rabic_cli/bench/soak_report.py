@@ -260,8 +260,12 @@ def write_figure(rows: list[dict[str, Any]], path: Path, title: str) -> None:
             counts = [r["observed_stalls_ge_ms"][ms] for r in rows]
             ax.plot(t, counts, style, color="tab:gray", label=f"CPU stalls ≥ {ms} ms (observed)")
     ax.set(ylabel="per row", title="deadline misses (x: reflex trips, right axis)")
-    trips = ax.twinx()
-    trips.plot(t, [r["reflex_trips"] for r in rows], "x", color="tab:red")
+    trips = ax.twinx()  # only the rows with trips; the axis from 0, so none reads as none
+    n_trips = [r["reflex_trips"] for r in rows]
+    at = [(x, n) for x, n in zip(t, n_trips, strict=True) if n]
+    trips.plot([x for x, _ in at], [n for _, n in at], "x", color="tab:red")
+    trips.set_ylim(0, max([1, *n_trips]) * 1.1)
+    trips.yaxis.get_major_locator().set_params(integer=True)
     trips.set_ylabel("reflex trips", color="tab:red")
     ax = axes[0][1]
     ax.plot(t, [r["success_rate_min"] for r in rows], marker=".", color="tab:green")
