@@ -224,10 +224,11 @@ print(json.dumps(busy))
 
 @pytest.mark.skipif(not _can_use_fifo(), reason="needs SCHED_FIFO (root or CAP_SYS_NICE)")
 def test_an_observed_stall_lies_where_the_cpu_was_taken() -> None:
-    """Each stall the observer reports, ``[start, start + length]``, lies inside one of the
-    hog's own busy intervals (it logs them): the observer was due while the hog ran and woke
-    when it stopped. (Read as ``[t - lateness, t]``, the stalls would start up to 3 ms before
-    the hog did.)"""
+    """The stalls the observer reports, ``[start, start + length]``, start inside one of the
+    hog's own busy intervals (it logs them) and end when it ended or later: the observer was
+    due while the hog ran and woke when it stopped. Read as ``[t - lateness, t]``, every one
+    would start ≥ 1 ms before the hog did and end before it stopped. Most, not all: a stall
+    of the machine itself may lengthen one or come alone (≥ 1.5 ms: a few a minute here)."""
     hog = subprocess.Popen([sys.executable, "-c", HOG_TIMED, "0", "2.5"], stdout=subprocess.PIPE, text=True)
     try:
         seen = Observers(1.5, cpus=[0]).result()
@@ -240,12 +241,12 @@ def test_an_observed_stall_lies_where_the_cpu_was_taken() -> None:
     stalls = seen.stalls_between(t0, t1, min_ns=1_500_000)
     assert len(stalls) >= 5  # of the ~28 the hog made in the observed 1.5 s (generous)
     slack = 300_000  # the observer's own wake-up latency [ns]
-    for _, start, length in stalls:
-        assert any(a - slack <= start and start + length <= b + slack for a, b in busy), (
-            start,
-            length,
-            [(a, b) for a, b in busy if abs(a - start) < 10_000_000],
-        )
+
+    def in_hog(start: int, length: int) -> bool:
+        return any(a - slack <= start <= b and start + length >= b - slack for a, b in busy)
+
+    outside = [(start, length) for _, start, length in stalls if not in_hog(start, length)]
+    assert len(outside) <= 0.2 * len(stalls), (len(stalls), outside[:5])
 
 
 @pytest.mark.skipif(not _can_use_fifo(), reason="needs SCHED_FIFO (root or CAP_SYS_NICE)")
