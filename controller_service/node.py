@@ -24,6 +24,7 @@ import zenoh
 from controller_service.base import Controller, warm_up
 from controller_service.telemetry import telemetry_every, telemetry_of
 from rabic_contract.client import control_request, fetch_meta
+from rabic_contract.clock import LatencyStats
 from rabic_contract.codec import (
     CommandEncoder,
     RejectCounter,
@@ -75,6 +76,8 @@ class ControllerNodeConfig:
         align_first: align the reference to the robot at the first state (a scenario run
             from θd(0) uses False, as the in-process runner does).
         rt: the process's real-time settings (SCHED_FIFO, pinning, locked memory).
+        step_samples: how many of the latest step times :attr:`ControllerNode.step_us`
+            keeps (10 000: the last 10 s at 1 kHz; a benchmark asks for the whole run).
     """
 
     robot_id: str
@@ -85,10 +88,19 @@ class ControllerNodeConfig:
     steps: int | None = None
     align_first: bool = True
     rt: RealtimeConfig = field(default_factory=RealtimeConfig)
+    step_samples: int = 10_000
 
 
 class ControllerNode:
-    """One controller serving one robot over Zenoh."""
+    """One controller serving one robot over Zenoh.
+
+    Attributes:
+        step_us: the time of each control step [µs], from the state's arrival in the
+            subscriber callback to the command's put returning (decode, the law, encode,
+            put): the controller's own share of the robot's round trip, what FCI's ~300 µs
+            budget for "the user's computation" bounds on a real FR3. The latest
+            ``cfg.step_samples`` are kept.
+    """
 
     def __init__(
         self,
@@ -105,6 +117,7 @@ class ControllerNode:
         self.keys = RobotKeys.for_robot(cfg.robot_id)
         self.on_state = on_state
         self.rejected = RejectCounter()
+        self.step_us = LatencyStats(cfg.step_samples)
         self._rlog = RateLimitedLog(log)
         self.meta: RobotMeta | None = None
         self.states = 0
@@ -273,6 +286,7 @@ class ControllerNode:
             tau = ctrl.compute(st.time_s, st.q_rad, st.dq_rad_per_s, st.tau_ext_Nm)
             if not self._publish_command(tau, msg.seq):
                 return
+            self.step_us.add_ns(time.monotonic_ns() - now)
             self.states += 1
             if self.on_state is not None:
                 self.on_state(msg, ctrl)

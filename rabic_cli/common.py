@@ -1,4 +1,5 @@
-"""Shared CLI pieces: logging set-up, and waiting for a recorder before the loop starts."""
+"""Shared CLI pieces: logging set-up, the loop processes' real-time options, and waiting for a
+recorder before the loop starts."""
 
 from __future__ import annotations
 
@@ -25,6 +26,16 @@ def setup_logging(verbose: bool = False) -> None:
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
         stream=sys.stderr,
     )
+
+
+def loop_rt_argv(rt: bool, idle_poll: bool = True) -> tuple[list[str], list[str]]:
+    """The real-time options of the emulator and of the controller that `rabic up` and the
+    loop benchmarks start: each on its own CPU (the emulator on 1, the controller on 0) with
+    real time, or ``--no-rt`` for both; ``idle_poll=False`` adds ``--no-idle-poll``."""
+    if not rt:
+        return ["--no-rt"], ["--no-rt"]
+    poll = [] if idle_poll else ["--no-idle-poll"]
+    return ["--rt", "--cpus", "1", *poll], ["--rt", "--cpus", "0", *poll]
 
 
 def wait_recorder(session: zenoh.Session, robot: str, recorder: Child) -> bool:

@@ -5,10 +5,14 @@ from __future__ import annotations
 import argparse
 import logging
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from rabic_contract.proc import run_until_signal
 from rabic_contract.rt import RealtimeConfig, add_rt_arguments, rt_from_args
 from rabic_contract.zenoh_config import ZenohOptions, add_zenoh_arguments, open_session, options_from_args
+
+if TYPE_CHECKING:
+    from rabic_contract.clock import LatencyStats
 
 log = logging.getLogger("rabic.controller")
 
@@ -27,6 +31,7 @@ class ControllerRunConfig:
     align_first: bool = True
     meta_timeout_s: float = 10.0
     log_file: str | None = None
+    stats_file: str | None = None
     rt: RealtimeConfig = field(default_factory=RealtimeConfig)
 
 
@@ -40,6 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, help="stop after this many states")
     parser.add_argument("--meta-timeout", type=float, default=10.0, help="wait this long for the robot [s]")
     parser.add_argument("--log", help="with --steps: save the controller internals to this .npz")
+    parser.add_argument(
+        "--stats",
+        help="save the time of every control step (state received → command sent) to this .npz at exit",
+    )
     parser.add_argument(
         "--scenario-start",
         action="store_true",
@@ -63,6 +72,7 @@ def run(ns: argparse.Namespace) -> int:
             steps=ns.steps,
             meta_timeout_s=ns.meta_timeout,
             log_file=ns.log,
+            stats_file=ns.stats,
             align_first=not ns.scenario_start,
             rt=rt_from_args(ns),
         )
@@ -84,6 +94,7 @@ def serve(cfg: ControllerRunConfig) -> int:
         align_first=cfg.align_first,
         meta_timeout_s=cfg.meta_timeout_s,
         rt=cfg.rt,
+        step_samples=max(cfg.steps or 0, STATS_SAMPLES) if cfg.stats_file else 10_000,
     )
     with open_session(cfg.zenoh) as session:
         node = ControllerNode(session, node_cfg)
@@ -116,14 +127,33 @@ def serve(cfg: ControllerRunConfig) -> int:
             node.release()  # if run() did not (it gives the lease back before it stops answering)
             if recorder is not None and cfg.log_file:
                 recorder.save(cfg.log_file)
+            if cfg.stats_file:
+                save_step_stats(cfg.stats_file, node.step_us)
+        step = node.step_us.summary()
         log.info(
             "controller stopped: %d states served, %d restarts, %d stale events, %d rejected, "
-            "%d out of order, %d repeated",
+            "%d out of order, %d repeated; control step (state received → command sent) µs over "
+            "the last %d: p50 %.0f, p99 %.0f, max %.0f",
             served,
             node.resets,
             node.stale_events,
             node.rejected.total,
             node.out_of_order,
             node.repeated,
+            len(node.step_us),
+            step.p50_us,
+            step.p99_us,
+            step.max_us,
         )
     return 0
+
+
+STATS_SAMPLES = 600_000
+"""With ``--stats``: the step times kept, at least (10 min at 1 kHz; ``--steps`` more)."""
+
+
+def save_step_stats(path: str, steps: LatencyStats) -> None:
+    """The ``--stats`` file: ``step_us``, every step time kept, oldest first [µs]."""
+    import numpy as np
+
+    np.savez(path, step_us=np.array(steps.samples(), dtype=np.float64))

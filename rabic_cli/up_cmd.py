@@ -14,7 +14,7 @@ from types import FrameType
 
 import zenoh
 
-from rabic_cli.common import wait_recorder
+from rabic_cli.common import loop_rt_argv, wait_recorder
 from rabic_contract.codec import decode_health
 from rabic_contract.errors import DecodeError
 from rabic_contract.keys import RobotKeys
@@ -40,6 +40,8 @@ class UpConfig:
     Attributes:
         zenoh_argv: zenoh options for every child (empty: the local default hub).
         rt: real-time scheduling for both loops, each pinned to its own CPU (the default).
+        idle_poll: with ``rt``, the loops' pinned CPUs poll instead of halting where they
+            cannot be told to (:mod:`rabic_contract.idle_poll`); False: ``--no-idle-poll``.
         duration_s: stop by itself after this long (None: until Ctrl-C / SIGTERM).
     """
 
@@ -49,6 +51,7 @@ class UpConfig:
     controller: str = "rabic"
     dashboard: bool = True
     rt: bool = True
+    idle_poll: bool = True
     duration_s: float | None = None
     zenoh_argv: list[str] = field(default_factory=list)
     record: str | None = None
@@ -86,6 +89,7 @@ def run(ns: argparse.Namespace) -> int:
             controller=ns.controller,
             dashboard=not ns.no_dashboard,
             rt=ns.rt,
+            idle_poll=ns.idle_poll,
             duration_s=ns.duration,
             zenoh_argv=zenoh_argv(ns),
             record=ns.record,
@@ -125,8 +129,7 @@ def up(cfg: UpConfig) -> int:
     robot = cfg.robot_id or cfg.model
     zargs = list(cfg.zenoh_argv)
     hub = _hub_of(zargs)
-    rt_emu = ["--rt", "--cpus", "1"] if cfg.rt else ["--no-rt"]
-    rt_ctl = ["--rt", "--cpus", "0"] if cfg.rt else ["--no-rt"]
+    rt_emu, rt_ctl = loop_rt_argv(cfg.rt, cfg.idle_poll)
     children = [
         Child(
             "emulator",

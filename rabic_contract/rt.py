@@ -388,9 +388,9 @@ def _thread_ids() -> list[int]:
 
 
 def add_rt_switch(parser: argparse.ArgumentParser, help_text: str) -> None:
-    """``--no-rt`` (``--rt``, the default, is accepted too) for a command that starts loop
-    processes and chooses their CPUs itself (`rabic up`, the loop benchmarks); ``help_text``
-    says what the default does."""
+    """``--no-rt`` (``--rt``, the default, is accepted too) and ``--no-idle-poll`` for a
+    command that starts loop processes and chooses their CPUs itself (`rabic up`, the loop
+    benchmarks); ``help_text`` says what the default does."""
     parser.add_argument("--rt", dest="rt", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument(
         "--no-rt",
@@ -399,6 +399,13 @@ def add_rt_switch(parser: argparse.ArgumentParser, help_text: str) -> None:
         help=f"normal scheduling (the default: {help_text}, where permitted)",
     )
     parser.set_defaults(rt=True)
+    parser.add_argument(
+        "--no-idle-poll",
+        dest="idle_poll",
+        action="store_false",
+        help="let the loops' pinned CPUs halt between ticks (the default with real time where idle "
+        "CPUs cannot be told to poll, e.g. a VM: a SCHED_IDLE poller per CPU)",
+    )
 
 
 def add_rt_arguments(parser: argparse.ArgumentParser) -> None:

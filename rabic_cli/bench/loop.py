@@ -79,6 +79,7 @@ def run(ns: argparse.Namespace) -> int:
             load=ns.load,
             transport=ns.transport,
             observe_stalls=ns.observe_stalls,
+            idle_poll=ns.idle_poll,
         )
     )
 
@@ -114,6 +115,7 @@ def measure_loop(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any]:
         "seconds": cfg.seconds,
         "model": cfg.model,
         "rt": cfg.rt,
+        "idle_poll": cfg.idle_poll,
         "zenoh_cfg": list(cfg.zenoh_cfg),
         "transport": cfg.transport,
         **loop_figures(stats),
@@ -171,6 +173,13 @@ def bench(cfg: LoopBenchConfig) -> int:
         result["rtt_p50_ratio_vs_floor"] = (
             round(result["rtt_us"]["p50"] / floor["p50"], 2) if floor["p50"] else None
         )
+        step = result["controller_step_us"]
+        if floor["p50"] and step is not None:  # the round trip = the floor + the control step + the rest
+            result["rtt_p50_breakdown_us"] = {
+                "zenoh_floor": floor["p50"],
+                "controller_step": step["p50"],
+                "rest": round(result["rtt_us"]["p50"] - floor["p50"] - step["p50"], 1),
+            }
         result["udp_baseline_rtt_us"] = udp
         result["rtt_p50_ratio_vs_udp"] = (
             round(result["rtt_us"]["p50"] / udp["p50"], 2) if udp["p50"] else None

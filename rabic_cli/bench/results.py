@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import psutil
 
+from rabic_cli.common import loop_rt_argv
 from rabic_contract.clock import summarize_us
 from rabic_contract.messages import HealthMsg
 from rabic_contract.proc import Child, free_port, rabic_argv
@@ -33,6 +34,7 @@ class LoopBenchConfig:
     load: int = 0
     transport: str = "tcp"
     observe_stalls: bool = False
+    idle_poll: bool = True
 
 
 HUB_TRANSPORTS = ("tcp", "unixsock")
@@ -53,18 +55,19 @@ _HUB_IDS = itertools.count()
 def loop_children(
     cfg: LoopBenchConfig, hub: str, stats: Path | None, workdir: Path | None = None
 ) -> list[Child]:
-    """The emulator (writing ``stats``, if given) and the controller of one measured loop;
-    with ``workdir`` their output goes to log files there."""
-    rt_emu = ["--rt", "--cpus", "1"] if cfg.rt else ["--no-rt"]  # as `rabic up`
-    rt_ctl = ["--rt", "--cpus", "0"] if cfg.rt else ["--no-rt"]
+    """The emulator (writing ``stats``, if given) and the controller (then writing its step
+    times to :func:`controller_stats_path`) of one measured loop; with ``workdir`` their
+    output goes to log files there."""
+    rt_emu, rt_ctl = loop_rt_argv(cfg.rt, cfg.idle_poll)  # as `rabic up`
     cfg_args = [a for item in cfg.zenoh_cfg for a in ("--cfg", item)]
 
     def log_file(name: str) -> Path | None:
         return None if workdir is None else workdir / f"{name}.log"
 
     stats_args = [] if stats is None else ["--stats", str(stats)]
+    ctl_stats = [] if stats is None else ["--stats", str(controller_stats_path(stats))]
     emu_argv = rabic_argv("emulator", "--model", cfg.model, *stats_args, "--hub", hub, *rt_emu)
-    ctl_argv = rabic_argv("controller", "--robot", cfg.model, "--hub", hub, *rt_ctl)
+    ctl_argv = rabic_argv("controller", "--robot", cfg.model, "--hub", hub, *rt_ctl, *ctl_stats)
     return [
         Child("emulator", [*emu_argv, *cfg_args], log_file("emulator")),
         Child("controller", [*ctl_argv, *cfg_args], log_file("controller")),
@@ -99,15 +102,28 @@ def save_stats(path: str | Path, monitor: DeadlineMonitor, health: HealthMsg) ->
     )
 
 
+def controller_stats_path(stats: Path) -> Path:
+    """Where the controller of a loop whose emulator writes ``stats`` saves its step times
+    (`rabic controller --stats`)."""
+    return stats.with_name(f"{stats.stem}-controller.npz")
+
+
 def loop_figures(stats_file: Path) -> dict[str, Any]:
     """The deadline figures of one run, from the emulator's ``--stats`` file: cycles,
     misses (and rate), stale commands, reflex trips, minimum success rate, longest run of
-    misses, and round trip and tick jitter percentiles [µs] over the whole run."""
+    misses, and round trip and tick jitter percentiles [µs] over the whole run; and, from
+    the controller's file next to it, the percentiles of its control step
+    (``controller_step_us``: state received → command sent; None if it wrote none)."""
     with np.load(stats_file) as z:
         rtt = z["rtt_us"]
         jitter = z["jitter_us"]
         counters = json.loads(str(z["counters"]))
     cycles = int(counters["cycles"])
+    step = None
+    ctl = controller_stats_path(stats_file)
+    if ctl.exists():
+        with np.load(ctl) as z:
+            step = summarize_us(z["step_us"]).as_dict()
     return {
         "cycles": cycles,
         "misses": int(counters["misses"]),
@@ -118,6 +134,7 @@ def loop_figures(stats_file: Path) -> dict[str, Any]:
         "consecutive_misses_max": counters["consecutive_misses_max"],
         "rtt_us": summarize_us(rtt).as_dict(),
         "jitter_us": summarize_us(jitter).as_dict(),
+        "controller_step_us": step,
     }
 
 

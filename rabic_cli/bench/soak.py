@@ -79,6 +79,8 @@ class SoakConfig:
         warmup_s: RSS growth is measured from the first row ending after this [s].
         rt: real-time scheduling for the emulator and the controller, each on its own CPU
             (as `rabic up`, the default; False: ``--no-rt`` for both).
+        idle_poll: with ``rt``, the loops' pinned CPUs poll instead of halting where they
+            cannot be told to (``--no-idle-poll``: False).
         logs: keep the processes' logs in this directory (default: next to the figure,
             ``{figure stem}-logs``: a long run's anomaly needs its logs afterwards).
         stall_s: measure the machine's own stalls (:mod:`rabic_cli.bench.stalls`) this long
@@ -99,6 +101,7 @@ class SoakConfig:
     row_s: float = 60.0
     warmup_s: float = 60.0
     rt: bool = True
+    idle_poll: bool = True
     logs: Path | None = None
     stall_s: float = 20.0
     observe_stalls: bool = True
@@ -180,6 +183,7 @@ def run(ns: argparse.Namespace) -> int:
         row_s=ns.row_seconds,
         warmup_s=ns.warmup_seconds,
         rt=ns.rt,
+        idle_poll=ns.idle_poll,
         logs=Path(ns.logs) if ns.logs else None,
         stall_s=ns.stall_seconds,
         observe_stalls=ns.observe_stalls,
@@ -423,7 +427,9 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
     hub = f"tcp/127.0.0.1:{free_port()}"
     keys = RobotKeys.for_robot(cfg.model)
     tally, peaks, sampler = HealthTally(), EstimatePeaks(), ProcessSampler()
-    children = loop_children(LoopBenchConfig(model=cfg.model, rt=cfg.rt), hub, None, workdir)
+    children = loop_children(
+        LoopBenchConfig(model=cfg.model, rt=cfg.rt, idle_poll=cfg.idle_poll), hub, None, workdir
+    )
     tail = RecordingTail(cfg.record) if cfg.record is not None else None
     rows: list[dict[str, Any]] = []
     n_rows = math.ceil(cfg.minutes * 60.0 / cfg.row_s - 1e-9)
@@ -566,6 +572,7 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
         "minutes": cfg.minutes,
         "row_seconds": cfg.row_s,
         "rt": cfg.rt,
+        "idle_poll": cfg.idle_poll,
         "dashboard": cfg.dashboard,
         "completed": completed,
         "stopped_by_signal": stopped_by,

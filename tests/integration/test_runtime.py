@@ -10,6 +10,7 @@ import contextlib
 import itertools
 import json
 import os
+import re
 import signal
 import time
 from pathlib import Path
@@ -202,14 +203,23 @@ def test_schema_mismatch_is_refused(spawn, hub) -> None:
         q.undeclare()
 
 
-def test_processes_exit_cleanly_on_sigterm(spawn, hub, zsession) -> None:
+def test_processes_exit_cleanly_on_sigterm(spawn, hub, zsession, tmp_path: Path) -> None:
     _states, commands, _health, _subs = _observe(zsession)
-    emu, ctl = _start_pair(spawn, hub)
+    stats = tmp_path / "controller-stats.npz"
+    emu, ctl = _start_pair(spawn, hub, "--stats", str(stats))
     wait_for(lambda: len(commands.snapshot()) > 200, 30.0, "commands")
     assert ctl.stop() == 0
     ctl.wait_output("controller stopped", 1.0)
     assert emu.stop() == 0
     emu.wait_output("emulator stopped", 1.0)
+    # the controller's step times (state received → command sent): one per state served
+    served = re.search(r"controller stopped: (\d+) states served.*control step .*p50 (\d+)", ctl.output())
+    assert served, ctl.output()[-2000:]
+    with np.load(stats) as z:
+        step_us = z["step_us"]
+    assert step_us.size == int(served.group(1)) >= 200
+    assert np.all(step_us > 0.0) and np.median(step_us) < 50_000.0, np.percentile(step_us, [50, 99, 100])
+    assert abs(np.median(step_us) - int(served.group(2))) <= 0.5 + 0.01 * np.median(step_us)
 
 
 def test_stopping_the_controller_in_motion_trips_no_reflex(spawn, hub, zsession) -> None:
