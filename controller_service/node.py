@@ -28,8 +28,8 @@ from rabic_contract.clock import LatencyStats
 from rabic_contract.codec import (
     CommandEncoder,
     RejectCounter,
+    StateDecoder,
     decode_control,
-    decode_state,
     encode_control_reply,
     encode_telemetry,
 )
@@ -144,6 +144,7 @@ class ControllerNode:
         self._cmd_pub: zenoh.Publisher | None = None
         self._tele_pub: zenoh.Publisher | None = None
         self._encoder: CommandEncoder | None = None
+        self._states_in = StateDecoder(cfg.robot_id, 1)  # (run() makes the robot's own)
         self._dof = 0
 
     @property
@@ -299,7 +300,7 @@ class ControllerNode:
     def _decode(self, sample: zenoh.Sample) -> StateMsg | None:
         """The state, or None (counted and logged) if it breaks the contract."""
         try:
-            return decode_state(sample.payload.to_bytes(), self._dof)
+            return self._states_in.decode(sample.payload.to_bytes())
         except DecodeError as exc:
             self.rejected.add(exc)
             self._rlog.warning(exc.reason, "rejected state: %s", exc)
@@ -394,6 +395,7 @@ class ControllerNode:
         self._dof = meta.dof
         s = self.session
         self._encoder = CommandEncoder(cfg.controller_id, meta.dof)
+        self._states_in = StateDecoder(meta.robot_id, meta.dof)
         self._tele_every = telemetry_every(meta.period_s, cfg.telemetry_hz)
         # real time first, then the state subscription: entering the scope locks memory,
         # which stalls every thread for up to ~100 ms here (mlockall faults the heap in);

@@ -8,7 +8,10 @@ encodes, and its receiver rejects it with ``"non_finite"`` and counts it.
 
 The 1 kHz messages have reusable encoders (:class:`StateEncoder`, :class:`CommandEncoder`)
 that prepare the fixed parts of the msgpack map once and overwrite only the values. Their
-output is ordinary msgpack and decodes exactly like the generic encoders' output.
+output is ordinary msgpack and decodes exactly like the generic encoders' output. The
+controller reads its robot's states with :class:`StateDecoder`, which reads that layout
+with one ``struct`` call and hands anything else to :func:`decode_state` (the same
+message, or the same error, either way).
 
 The byte layout is specified in ``docs/protocol.md``.
 """
@@ -16,6 +19,7 @@ The byte layout is specified in ``docs/protocol.md``.
 from __future__ import annotations
 
 import math
+import struct
 import threading
 from typing import Final
 
@@ -92,6 +96,7 @@ __all__ = [
     "Buffer",
     "CommandEncoder",
     "RejectCounter",
+    "StateDecoder",
     "StateEncoder",
     "decode_command",
     "decode_control",
@@ -179,6 +184,36 @@ def _state_bounds(n: int) -> FloatArray:
     return bounds
 
 
+def _state_of(
+    values: FloatArray,
+    n: int,
+    tick: int,
+    time_s: float,
+    contact_force_N: float,
+    mode: str,
+    reflex: bool,
+    torque_limited: bool,
+    success_rate: float,
+) -> RobotState:
+    """The decoded state; ``values``: its arrays in wire order, views of one buffer."""
+    return RobotState(
+        dof=n,
+        tick=tick,
+        time_s=time_s,
+        q_rad=values[0:n],
+        dq_rad_per_s=values[n : 2 * n],
+        tau_cmd_Nm=values[2 * n : 3 * n],
+        tau_measured_Nm=values[3 * n : 4 * n],
+        tau_ext_Nm=values[4 * n : 5 * n],
+        pose_ee=values[5 * n :],
+        contact_force_N=contact_force_N,
+        mode=mode,
+        reflex=reflex,
+        torque_limited=torque_limited,
+        success_rate=success_rate,
+    )
+
+
 def decode_state(data: Buffer, dof: int | None = None) -> StateMsg:
     """Decode a ``state`` message.
 
@@ -208,23 +243,100 @@ def decode_state(data: Buffer, dof: int | None = None) -> StateMsg:
         checked_floats(raw, KIND_STATE, STATE_ARRAYS, (n, n, n, n, n, POSE_SIZE))
         for i, name in enumerate(STATE_JOINT_ARRAYS[2:], start=2):
             check_tau(values[i * n : (i + 1) * n], KIND_STATE, name)
-    state = RobotState(
-        dof=n,
-        tick=tick,
-        time_s=time_s,
-        q_rad=values[0:n],
-        dq_rad_per_s=values[n : 2 * n],
-        tau_cmd_Nm=values[2 * n : 3 * n],
-        tau_measured_Nm=values[3 * n : 4 * n],
-        tau_ext_Nm=values[4 * n : 5 * n],
-        pose_ee=values[5 * n :],
-        contact_force_N=get_float(m, KIND_STATE, "contact_force_N", lo=0.0),
-        mode=get_str(m, KIND_STATE, "mode", choices=MODES),
-        reflex=get_bool(m, KIND_STATE, "reflex"),
-        torque_limited=get_bool(m, KIND_STATE, "torque_limited"),
-        success_rate=get_float(m, KIND_STATE, "success_rate", lo=0.0, hi=1.0),
+    state = _state_of(
+        values,
+        n,
+        tick,
+        time_s,
+        get_float(m, KIND_STATE, "contact_force_N", lo=0.0),
+        get_str(m, KIND_STATE, "mode", choices=MODES),
+        get_bool(m, KIND_STATE, "reflex"),
+        get_bool(m, KIND_STATE, "torque_limited"),
+        get_float(m, KIND_STATE, "success_rate", lo=0.0, hi=1.0),
     )
     return StateMsg(robot_id=robot_id, seq=seq, t_send_ns=t_send_ns, state=state)
+
+
+class StateDecoder:
+    """:func:`decode_state` for one robot's states, several times cheaper on the layout its
+    :class:`StateEncoder` writes (the 1 kHz path of the controller).
+
+    A payload with exactly that layout (this robot id and dof, every key, type tag and size
+    where the encoder puts them) is read with one ``struct`` call and checked value by
+    value as :func:`decode_state` checks it; the message is then the one
+    :func:`decode_state` returns. Any other payload (another encoder's, a malformed one, a
+    value out of range) goes to :func:`decode_state` itself, which returns the same message
+    or raises the same :class:`~rabic_contract.errors.DecodeError`: the fast path only ever
+    accepts what the generic decoder accepts.
+    """
+
+    __slots__ = ("_fixed", "_modes", "_n", "_size", "_struct", "dof", "robot_id")
+
+    def __init__(self, robot_id: str, dof: int) -> None:
+        """Learn the layout of ``StateEncoder(robot_id, dof)``.
+
+        Raises:
+            ParameterError: invalid robot id or dof.
+        """
+        enc = StateEncoder(robot_id, dof)
+        self.robot_id = robot_id
+        self.dof = dof
+        template = bytes(enc._buf)
+        off = enc._off
+        sizes = {"seq": 8, "t_send_ns": 8, "tick": 8, "time_s": 8, "contact_force_N": 8, "success_rate": 8}
+        sizes |= {"reflex": 1, "torque_limited": 1, "pose_ee": 8 * POSE_SIZE}
+        sizes |= {k: 8 * dof for k in STATE_JOINT_ARRAYS}
+        codes = {"seq": "Q", "t_send_ns": "Q", "tick": "Q", "reflex": "B", "torque_limited": "B"}
+        codes |= {"time_s": "d", "contact_force_N": "d", "success_rate": "d"}
+        # the format alternates a fixed run of template bytes and a value, in byte order
+        fmt, fixed, at = [">"], [], 0
+        for key in sorted(sizes, key=lambda k: off[k]):
+            fmt.append(f"{off[key] - at}s{codes.get(key, f'{sizes[key]}s')}")
+            fixed.append(template[at : off[key]])
+            at = off[key] + sizes[key]
+        fmt.append(f"{len(template) - at}s")
+        fixed.append(template[at:])
+        self._struct = struct.Struct("".join(fmt))
+        self._fixed = tuple(fixed)
+        self._size = len(template)
+        self._n = dof
+        self._modes = {tail: mode for mode, tail in enc._tails.items()}  # "mode": the map's last entry
+
+    def decode(self, data: bytes) -> StateMsg:
+        """The ``state`` in ``data`` (as :func:`decode_state` with this dof).
+
+        Raises:
+            DecodeError: the payload does not match the contract.
+        """
+        mode = self._modes.get(data[self._size :]) if len(data) > self._size else None
+        if mode is None:
+            return decode_state(data, self._n)
+        v = self._struct.unpack_from(data)
+        # (fixed, seq, fixed, t_send_ns, fixed, tick, fixed, time_s, fixed, 5 arrays and pose_ee
+        # between fixed runs, fixed, contact_force_N, fixed, reflex, fixed, torque_limited,
+        # fixed, success_rate, fixed)
+        if v[::2] != self._fixed:
+            return decode_state(data, self._n)
+        seq, t_send_ns, tick, time_s = v[1], v[3], v[5], v[7]
+        force, reflex, limited, rate = v[21], v[23], v[25], v[27]
+        if not (
+            0.0 <= time_s <= _DOUBLE_MAX
+            and 0.0 <= force <= _DOUBLE_MAX
+            and 0.0 <= rate <= 1.0
+            and reflex in _BOOL_BYTES
+            and limited in _BOOL_BYTES
+        ):
+            return decode_state(data, self._n)
+        values = np.frombuffer(b"".join(v[9:21:2]), dtype=F64)
+        n = self._n
+        if not (np.abs(values) <= _state_bounds(n)).all():  # NaN, inf or an absurd torque
+            return decode_state(data, n)
+        state = _state_of(values, n, tick, time_s, force, mode, reflex == 0xC3, limited == 0xC3, rate)
+        return StateMsg(robot_id=self.robot_id, seq=seq, t_send_ns=t_send_ns, state=state)
+
+
+_BOOL_BYTES: Final = (0xC2, 0xC3)
+"""msgpack's false and true."""
 
 
 def encode_state(msg: StateMsg) -> bytes:

@@ -178,6 +178,95 @@ def test_command_encoder_matches_generic_encoder(
     assert_same(codec.decode_command(fast, arr.size), CommandMsg("ctl", seq, t_send_ns, state_seq, arr))
 
 
+def _outcome(decode: Any, data: bytes) -> tuple[str, Any]:
+    """What a decoder makes of ``data``: ("ok", message) or ("error", (reason, text))."""
+    try:
+        return "ok", decode(data)
+    except DecodeError as exc:
+        return "error", (exc.reason, str(exc))
+
+
+def _same_outcome(data: bytes, dec: codec.StateDecoder) -> None:
+    fast, generic = _outcome(dec.decode, data), _outcome(lambda b: codec.decode_state(b, dec.dof), data)
+    assert fast[0] == generic[0], (fast, generic)
+    if fast[0] == "ok":
+        assert_same(fast[1], generic[1])
+    else:
+        assert fast[1] == generic[1]
+
+
+@settings(deadline=None)
+@given(state=states(), seq=u64, t_send_ns=u64)
+def test_state_decoder_reads_the_encoders_layout_as_decode_state(
+    state: RobotState, seq: int, t_send_ns: int
+) -> None:
+    data = codec.StateEncoder("fr3", state.dof).encode(state, seq, t_send_ns)
+    dec = codec.StateDecoder("fr3", state.dof)
+    _same_outcome(data, dec)
+    assert_same(dec.decode(data), StateMsg("fr3", seq, t_send_ns, state))
+
+
+def test_state_decoder_takes_its_fast_path_on_the_encoders_layout(monkeypatch: pytest.MonkeyPatch) -> None:
+    data = codec.StateEncoder("fr3", DOF).encode(sample_state(), 3, 4)
+    generic = codec.encode_state(StateMsg("fr3", 3, 4, sample_state()))
+    dec = codec.StateDecoder("fr3", DOF)
+    calls: list[bytes] = []
+    real = codec.decode_state
+
+    def counted(b: bytes, dof: int | None = None) -> StateMsg:
+        calls.append(b)
+        return real(b, dof)
+
+    monkeypatch.setattr(codec, "decode_state", counted)
+    assert dec.decode(data).seq == 3 and not calls  # read without the generic decoder
+    assert_same(dec.decode(generic), real(generic, DOF))  # another layout: the generic one
+    assert calls == [generic]
+    other = codec.StateEncoder("fr2", DOF).encode(sample_state(), 3, 4)  # another robot's
+    assert dec.decode(other).robot_id == "fr2" and calls[-1] == other
+
+
+def _corrupted(dof: int) -> list[bytes]:
+    """Payloads of the fixed layout with one value out of the contract each, and broken frames."""
+    enc = codec.StateEncoder("fr3", dof)
+    good = sample_state(dof)
+    out = []
+    for field, value in [
+        ("time_s", -1.0),
+        ("time_s", float("nan")),
+        ("time_s", float("inf")),
+        ("contact_force_N", -0.5),
+        ("contact_force_N", float("inf")),
+        ("success_rate", 1.5),
+        ("success_rate", -0.1),
+        ("success_rate", float("nan")),
+    ]:
+        out.append(enc.encode(dataclasses.replace(good, **{field: value}), 1, 2))
+    for field in ("q_rad", "dq_rad_per_s", "tau_cmd_Nm", "tau_measured_Nm", "tau_ext_Nm", "pose_ee"):
+        for bad in (float("nan"), float("inf"), -float("inf"), 1e7):
+            arr = getattr(good, field).copy()
+            arr[-1] = bad
+            out.append(enc.encode(dataclasses.replace(good, **{field: arr}), 1, 2))
+    data = enc.encode(good, 1, 2)
+    out += [data[:-1], data + b"\x00", data[: len(data) // 2], b"", b"\xc0"]
+    for mode in MODES:
+        out.append(enc.encode(dataclasses.replace(good, mode=mode), 1, 2))
+    return out
+
+
+def test_state_decoder_rejects_what_decode_state_rejects_with_the_same_error() -> None:
+    dec = codec.StateDecoder("fr3", DOF)
+    for data in _corrupted(DOF):
+        _same_outcome(data, dec)
+
+
+@settings(deadline=None, max_examples=300)
+@given(pos=st.integers(0, 10_000), byte=st.integers(0, 255), seed=st.integers(0, 3))
+def test_state_decoder_agrees_with_decode_state_on_any_changed_byte(pos: int, byte: int, seed: int) -> None:
+    data = bytearray(codec.StateEncoder("fr3", DOF).encode(sample_state(seed=seed), 7, 8))
+    data[pos % len(data)] = byte  # a key, a type tag, a size, a value or the mode
+    _same_outcome(bytes(data), codec.StateDecoder("fr3", DOF))
+
+
 def test_reused_encoder_does_not_change_earlier_output() -> None:
     enc = codec.StateEncoder("fr3", DOF)
     s = sample_state()
