@@ -94,6 +94,7 @@ __all__ = [
     "TYPE",
     "VERSION",
     "Buffer",
+    "CommandDecoder",
     "CommandEncoder",
     "RejectCounter",
     "StateDecoder",
@@ -288,16 +289,7 @@ class StateDecoder:
         sizes |= {k: 8 * dof for k in STATE_JOINT_ARRAYS}
         codes = {"seq": "Q", "t_send_ns": "Q", "tick": "Q", "reflex": "B", "torque_limited": "B"}
         codes |= {"time_s": "d", "contact_force_N": "d", "success_rate": "d"}
-        # the format alternates a fixed run of template bytes and a value, in byte order
-        fmt, fixed, at = [">"], [], 0
-        for key in sorted(sizes, key=lambda k: off[k]):
-            fmt.append(f"{off[key] - at}s{codes.get(key, f'{sizes[key]}s')}")
-            fixed.append(template[at : off[key]])
-            at = off[key] + sizes[key]
-        fmt.append(f"{len(template) - at}s")
-        fixed.append(template[at:])
-        self._struct = struct.Struct("".join(fmt))
-        self._fixed = tuple(fixed)
+        self._struct, self._fixed = _layout_reader(template, off, sizes, codes)
         self._size = len(template)
         self._n = dof
         self._modes = {tail: mode for mode, tail in enc._tails.items()}  # "mode": the map's last entry
@@ -337,6 +329,29 @@ class StateDecoder:
 
 _BOOL_BYTES: Final = (0xC2, 0xC3)
 """msgpack's false and true."""
+
+
+def _layout_reader(
+    template: bytes, offsets: dict[str, int], sizes: dict[str, int], codes: dict[str, str]
+) -> tuple[struct.Struct, tuple[bytes, ...]]:
+    """A ``struct`` that reads a fixed-layout message (:mod:`rabic_contract._fixed`) in one
+    call, and the template's fixed runs it must find: its items alternate a fixed run (even
+    indices, to compare with the runs returned) and a value (odd indices), in byte order.
+
+    Args:
+        template: an encoder's buffer.
+        offsets, sizes: each value's offset and size in it [bytes].
+        codes: a value's ``struct`` code (big-endian msgpack scalars); a value without one
+            is read as raw bytes (the little-endian float64 arrays).
+    """
+    fmt, fixed, at = [">"], [], 0
+    for key in sorted(sizes, key=lambda k: offsets[k]):
+        fmt.append(f"{offsets[key] - at}s{codes.get(key, f'{sizes[key]}s')}")
+        fixed.append(template[at : offsets[key]])
+        at = offsets[key] + sizes[key]
+    fmt.append(f"{len(template) - at}s")
+    fixed.append(template[at:])
+    return struct.Struct("".join(fmt)), tuple(fixed)
 
 
 def encode_state(msg: StateMsg) -> bytes:
@@ -391,6 +406,53 @@ def decode_command(data: Buffer, dof: int) -> CommandMsg:
     return CommandMsg(
         controller_id=controller_id, seq=seq, t_send_ns=t_send_ns, state_seq=state_seq, tau_Nm=tau
     )
+
+
+class CommandDecoder:
+    """:func:`decode_command` for one controller's commands, cheaper on the layout its
+    :class:`CommandEncoder` writes (the robot's 1 kHz path): as :class:`StateDecoder`, that
+    layout is read with one ``struct`` call and checked as :func:`decode_command` checks it;
+    any other payload goes to :func:`decode_command` itself (the same message, or the same
+    error)."""
+
+    __slots__ = ("_fixed", "_n", "_size", "_struct", "controller_id", "dof")
+
+    def __init__(self, controller_id: str, dof: int) -> None:
+        """Learn the layout of ``CommandEncoder(controller_id, dof)``.
+
+        Raises:
+            ParameterError: empty id or invalid dof.
+        """
+        enc = CommandEncoder(controller_id, dof)
+        self.controller_id = controller_id
+        self.dof = dof
+        template = bytes(enc._buf)
+        off = {"seq": enc._o_seq, "t_send_ns": enc._o_t, "state_seq": enc._o_state_seq}
+        off["tau_Nm"] = len(template) - 8 * dof  # the map's last value
+        sizes = {"seq": 8, "t_send_ns": 8, "state_seq": 8, "tau_Nm": 8 * dof}
+        codes = {"seq": "Q", "t_send_ns": "Q", "state_seq": "Q"}  # tau_Nm: raw bytes
+        self._struct, self._fixed = _layout_reader(template, off, sizes, codes)
+        self._size = len(template)
+        self._n = dof
+
+    def decode(self, data: bytes) -> CommandMsg:
+        """The ``command`` in ``data`` (as :func:`decode_command` with this dof).
+
+        Raises:
+            DecodeError: the payload does not match the contract.
+        """
+        if len(data) != self._size:
+            return decode_command(data, self._n)
+        # (fixed, seq, fixed, t_send_ns, fixed, state_seq, fixed, tau, fixed)
+        v = self._struct.unpack_from(data)
+        if v[::2] != self._fixed:
+            return decode_command(data, self._n)
+        tau = np.frombuffer(v[7], dtype=F64)
+        if not (np.abs(tau) <= TAU_SANITY_NM).all():  # NaN, inf or an absurd torque
+            return decode_command(data, self._n)
+        return CommandMsg(
+            controller_id=self.controller_id, seq=v[1], t_send_ns=v[3], state_seq=v[5], tau_Nm=tau
+        )
 
 
 def encode_command(msg: CommandMsg) -> bytes:

@@ -19,6 +19,7 @@ import numpy as np
 import zenoh
 
 from rabic_contract.codec import (
+    CommandDecoder,
     StateEncoder,
     decode_command,
     decode_control,
@@ -36,6 +37,7 @@ from rabic_contract.messages import (
     VERB_RECOVER,
     VERB_RELEASE,
     VERB_RESTART_SCENARIO,
+    CommandMsg,
     ControlMsg,
     ControlReply,
     HealthMsg,
@@ -87,6 +89,7 @@ class RobotEndpoint:
         self.monitor = DeadlineMonitor(miss_limit=miss_limit)
         self._rlog = RateLimitedLog(log)
         self._encoder = StateEncoder(meta.robot_id, meta.dof)
+        self._commands_in: CommandDecoder | None = None  # the lease holder's (see _decode_command)
         self._meta_bytes = encode_meta(MetaMsg(seq=0, t_send_ns=time.monotonic_ns(), meta=meta))
         self._reply_seq = 0
         self._health_seq = 0
@@ -162,7 +165,7 @@ class RobotEndpoint:
         t_rx = time.monotonic_ns()
         mon = self.monitor
         try:
-            cmd = decode_command(sample.payload.to_bytes(), self.meta.dof)
+            cmd = self._decode_command(sample.payload.to_bytes())
         except DecodeError as exc:
             mon.rejected.add(exc)
             self._rlog.warning(exc.reason, "rejected command: %s", exc)
@@ -197,6 +200,21 @@ class RobotEndpoint:
             self._slot_seq = newest
             self._slot_rx_ns = t_rx
         self._event.set()
+
+    def _decode_command(self, data: bytes) -> CommandMsg:
+        """The command in ``data``, read with the lease holder's :class:`CommandDecoder`
+        (made again when the holder changes; without a holder, the generic decoder).
+
+        Raises:
+            DecodeError: the payload does not match the contract.
+        """
+        holder = self.lease.holder
+        dec = self._commands_in
+        if dec is None or dec.controller_id != holder:
+            if not holder:
+                return decode_command(data, self.meta.dof)
+            dec = self._commands_in = CommandDecoder(holder, self.meta.dof)
+        return dec.decode(data)
 
     def wait_command(
         self, seq: int, deadline_ns: int | None, *, close: bool = True

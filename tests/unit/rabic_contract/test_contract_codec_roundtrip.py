@@ -186,8 +186,10 @@ def _outcome(decode: Any, data: bytes) -> tuple[str, Any]:
         return "error", (exc.reason, str(exc))
 
 
-def _same_outcome(data: bytes, dec: codec.StateDecoder) -> None:
-    fast, generic = _outcome(dec.decode, data), _outcome(lambda b: codec.decode_state(b, dec.dof), data)
+def _same_outcome(data: bytes, dec: codec.StateDecoder | codec.CommandDecoder) -> None:
+    """The fixed-layout decoder ``dec`` makes of ``data`` what the generic decoder makes of it."""
+    generic_decode = codec.decode_state if isinstance(dec, codec.StateDecoder) else codec.decode_command
+    fast, generic = _outcome(dec.decode, data), _outcome(lambda b: generic_decode(b, dec.dof), data)
     assert fast[0] == generic[0], (fast, generic)
     if fast[0] == "ok":
         assert_same(fast[1], generic[1])
@@ -265,6 +267,57 @@ def test_state_decoder_agrees_with_decode_state_on_any_changed_byte(pos: int, by
     data = bytearray(codec.StateEncoder("fr3", DOF).encode(sample_state(seed=seed), 7, 8))
     data[pos % len(data)] = byte  # a key, a type tag, a size, a value or the mode
     _same_outcome(bytes(data), codec.StateDecoder("fr3", DOF))
+
+
+@settings(deadline=None)
+@given(tau=st.lists(finite, min_size=1, max_size=12), state_seq=u64, seq=u64, t_send_ns=u64)
+def test_command_decoder_reads_the_encoders_layout_as_decode_command(
+    tau: list[float], state_seq: int, seq: int, t_send_ns: int
+) -> None:
+    arr = np.array(tau)
+    data = codec.CommandEncoder("rabic@fr3", arr.size).encode(arr, state_seq, seq, t_send_ns)
+    dec = codec.CommandDecoder("rabic@fr3", arr.size)
+    _same_outcome(data, dec)
+    assert_same(dec.decode(data), CommandMsg("rabic@fr3", seq, t_send_ns, state_seq, arr))
+
+
+def test_command_decoder_takes_its_fast_path_and_hands_the_rest_on(monkeypatch: pytest.MonkeyPatch) -> None:
+    tau = np.linspace(-3.0, 3.0, DOF)
+    data = codec.CommandEncoder("ctl", DOF).encode(tau, 5, 6, 7)
+    calls: list[bytes] = []
+    real = codec.decode_command
+
+    def counted(b: bytes, dof: int) -> CommandMsg:
+        calls.append(b)
+        return real(b, dof)
+
+    monkeypatch.setattr(codec, "decode_command", counted)
+    dec = codec.CommandDecoder("ctl", DOF)
+    assert dec.decode(data).state_seq == 5 and not calls
+    generic = codec.encode_command(CommandMsg("ctl", 6, 7, 5, tau))
+    other = codec.CommandEncoder("ctm", DOF).encode(tau, 5, 6, 7)  # same length, another sender
+    assert_same(dec.decode(generic), real(generic, DOF))
+    assert dec.decode(other).controller_id == "ctm"
+    assert calls == [generic, other]
+    for bad in (float("nan"), float("inf"), 1e7):  # out of the contract: the generic decoder's error
+        t = tau.copy()
+        t[2] = bad
+        _same_outcome(codec.CommandEncoder("ctl", DOF).encode(t, 5, 6, 7), dec)
+    for broken in (
+        data[:-1],
+        data + b"\x00",
+        b"",
+        codec.CommandEncoder("ctl", DOF + 1).encode(np.zeros(DOF + 1), 1, 2),
+    ):
+        _same_outcome(broken, dec)
+
+
+@settings(deadline=None, max_examples=300)
+@given(pos=st.integers(0, 10_000), byte=st.integers(0, 255))
+def test_command_decoder_agrees_with_decode_command_on_any_changed_byte(pos: int, byte: int) -> None:
+    data = bytearray(codec.CommandEncoder("ctl", DOF).encode(np.linspace(-1.0, 1.0, DOF), 3, 4, 5))
+    data[pos % len(data)] = byte
+    _same_outcome(bytes(data), codec.CommandDecoder("ctl", DOF))
 
 
 def test_reused_encoder_does_not_change_earlier_output() -> None:
