@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import tempfile
 import time
@@ -114,12 +115,15 @@ def run_variant(ip: str, seconds: float, workdir: Path, extra: list[str], *, inl
     finally:
         if ctl is not None:
             ctl.stop(20.0)  # releases the lease: the bridge damps and finishes the motion
-            if bridge.alive():
-                bridge.wait_for(r"safe stop \(released\) done", 30)
+            if bridge.alive():  # (or it did already, after a reflex: its misses reached the limit)
+                bridge.wait_for(r"safe stop \([a-z_]+\) done", 30)
         bridge.stop(20.0)  # in the loop: the shutdown's safe stop damps and finishes it
     rows = dict(np.load(rec))
     out = summarize(rows)
-    out["bridge_log_tail"] = bridge.output().strip().splitlines()[-1:]
+    log = bridge.output()
+    reflex = re.search(r"reflex: .*\((\w+)\)", log)  # the misses reached --miss-limit
+    out["reflex"] = reflex.group(1) if reflex else None
+    out["bridge_log_tail"] = log.strip().splitlines()[-1:]
     return out
 
 
