@@ -113,11 +113,13 @@ def run_variant(ip: str, seconds: float, workdir: Path, extra: list[str], *, inl
         bridge.wait_for("torque control started", 60)
         time.sleep(seconds)  # the run itself
     finally:
-        if ctl is not None:
-            ctl.stop(20.0)  # releases the lease: the bridge damps and finishes the motion
-            if bridge.alive():  # (or it did already, after a reflex: its misses reached the limit)
-                bridge.wait_for(r"safe stop \([a-z_]+\) done", 30)
-        bridge.stop(20.0)  # in the loop: the shutdown's safe stop damps and finishes it
+        try:
+            if ctl is not None:
+                ctl.stop(20.0)  # releases the lease: the bridge damps and finishes the motion
+                if bridge.alive():  # (or it did already, after a reflex: its misses reached the limit)
+                    bridge.wait_for(r"safe stop \([a-z_]+\) done", 30)
+        finally:  # whatever failed above: the bridge (a real-time process) never outlives the run
+            bridge.stop(20.0)  # in the loop: the shutdown's safe stop damps and finishes it
     rows = dict(np.load(rec))
     out = summarize(rows)
     log = bridge.output()
