@@ -79,6 +79,18 @@ def wait_responsive(page: Page, timeout_s: float = 60.0) -> None:
         time.sleep(0.05)
 
 
+def wait_attached(page: Page, selector: str, timeout_s: float) -> None:
+    """Wait until an element matching ``selector`` is in the document.
+
+    One in-page query per poll: the health table and the banner are re-rendered every
+    refresh, and ``wait_for_selector`` can resolve an element that is replaced before its
+    handle is returned, then time out with the element visible (CI, stop 23).
+    """
+    page.wait_for_function(
+        "(sel) => document.querySelector(sel) !== null", arg=selector, timeout=timeout_s * 1e3, polling=50
+    )
+
+
 def scene_nodes(page: Page) -> list[str]:
     """Names of the nodes in the page's scene tree."""
     return list(page.evaluate("() => Object.keys(window.__viserSceneTree.getState())"))
@@ -261,11 +273,9 @@ def test_estop_and_recover_from_the_page(
         3.0,
         "a state in mode 'estop' after clicking E-STOP",
     )
-    page.wait_for_selector(
-        '.rabic-health tr[data-key="mode"][data-level="bad"]', state="attached", timeout=5000
-    )
+    wait_attached(page, '.rabic-health tr[data-key="mode"][data-level="bad"]', 15.0)
     page.get_by_role("button", name="Recover", exact=True).click()
-    page.get_by_role("button", name="Recover now").wait_for(timeout=5000)
+    page.get_by_role("button", name="Recover now").wait_for(timeout=15_000)
     assert all(mode == MODE_ESTOP for mode, _ in _modes_after(states, time.monotonic_ns() - 200_000_000)), (
         "Recover must wait for its confirmation"
     )
@@ -296,7 +306,7 @@ def test_killing_the_controller_shows_stale(start_stack: Callable[..., Stack], p
     stack.controller.popen.kill()
     stack.controller.popen.wait(timeout=10)
     killed_at = datetime.datetime.now().strftime("%H:%M:%S.%f")[:-3]
-    page.wait_for_selector('.rabic-status[data-controller="stale"]', state="attached", timeout=10_000)
+    wait_attached(page, '.rabic-status[data-controller="stale"]', 10.0)
     elapsed = time.monotonic() - t0
     assert elapsed < 2.5, (
         f"the page showed stale {elapsed:.1f} s after the controller died (killed at {killed_at}; "
