@@ -48,6 +48,9 @@ DEFAULT_WINDOW_S = 10.0
 """The charts' time window until a user chooses another [s]."""
 
 
+_TINY = float(np.finfo(np.float64).tiny)  # the smallest normal float64
+
+
 class TimePlot:
     """One uPlot time series chart: x = seconds before the chart's newest row, on a fixed
     range ``[-window, 0]``; one series per column.
@@ -137,6 +140,10 @@ class TimePlot:
             x = t - last
         self._len, self._last_t = k, last
         y = values * self.scale if self.scale != 1.0 else values
+        # Subnormals sent as 0: uPlot's auto y range of a window holding only values like
+        # ±1e-323 is NaN (its tick step, 10^floor(log10 span), underflows to 0), and the
+        # chart then draws nothing (soak n's tau_ext, a decay stuck at subnormals).
+        y = np.where(np.abs(y) < _TINY, 0.0, y)
         columns = (np.ascontiguousarray(y[:, j]) for j in range(y.shape[1]))
         self.handle.data = (x, *columns, np.ascontiguousarray(t, dtype=np.float64))
         return True

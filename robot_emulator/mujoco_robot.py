@@ -245,12 +245,18 @@ class MujocoRobot:
         self._alpha = 1.0 - math.exp(-2.0 * math.pi * spec.tau_ext_cutoff_Hz * self._dt)
         self._decay = 1.0 - self._alpha
         self._neg_alpha = -self._alpha
+        # Steps of zero-input decay after which tau_ext is set to exactly 0: by then it is
+        # below 1e-15 of its value at the contact's end, far under an FR3's torque
+        # resolution. Without this the decay never reaches 0 but sticks at the smallest
+        # subnormals (5e-324 * 0.83 rounds back to 5e-324): every later step multiplies
+        # subnormals, and a chart of them gets a NaN y range in uPlot (soak n's tau_ext).
+        self._decay_steps = max(1, math.ceil(math.log(1e-15) / math.log(self._decay)))
+        self._decay_left = 0  # steps of decay left; 0: tau_ext is all zero, nothing to do
         self._tau_cmd = self._state.tau_cmd_Nm  # also the limiter's last_Nm
         self._tau_meas = self._state.tau_measured_Nm
         self._grav = np.zeros(n)
         self._ext_raw = np.zeros(n)
         self._ext_tmp = np.zeros(n)
-        self._ext_zero = True  # tau_ext is all zero: its decay can be skipped
         self._rne = np.zeros(nv)
         self._rne_view = _joint_view(self._rne, self._vadr)
         self._qfrc_view = _joint_view(self._contacts.qfrc_env, self._vadr)
@@ -357,7 +363,7 @@ class MujocoRobot:
         self._place_initial(q, dq)
         self._limiter.reset()
         self._state.tau_ext_Nm.fill(0.0)
-        self._ext_zero = True  # tau_ext is all zero: its decay can be skipped
+        self._decay_left = 0
         self._tau_cmd.fill(0.0)
         self._tau_meas.fill(0.0)
         self._state.tick = 0
@@ -551,9 +557,13 @@ class MujocoRobot:
             np.add(raw, ext, out=tmp)
             tmp *= self._neg_alpha
             ext += tmp
-            self._ext_zero = False
-        elif not self._ext_zero:  # same first-order filter with a zero input (0 stays 0)
-            ext *= self._decay
+            self._decay_left = self._decay_steps
+        elif self._decay_left:  # same first-order filter with a zero input, then exactly 0
+            self._decay_left -= 1
+            if self._decay_left:
+                ext *= self._decay
+            else:
+                ext.fill(0.0)
         mujoco.mj_step1(m, d)
 
     def _fill_state(self, limited: bool) -> None:

@@ -182,6 +182,33 @@ def test_tau_ext_sign_pushing_obstacle_with_negative_joint1(fr3: FR3Emulator) ->
     assert len(obs[-1]["box_pos_m"]) == 3  # type: ignore[arg-type]
 
 
+def test_tau_ext_decays_to_exactly_zero_after_contact() -> None:
+    """After the contact ends, the filtered tau_ext decays and is then exactly zero, never
+    stuck at subnormals (its decay alone would hold ±5e-324 for good: soak n's blank chart)."""
+    robot = FR3Emulator()
+    states, _ = _run_into_box(robot, 600)
+    assert states[-1].contact_force_N > 0
+    q_back = np.array([-0.1, *FR3_SCENARIO_C_Q0_rad[1:]])
+    st = states[-1]
+    after: list[RobotState] = []
+    for _ in range(3000):  # PD away from the box, then hold
+        st = robot.step(KP_C * 2 * (q_back - st.q_rad) - KD_C * 2 * st.dq_rad_per_s)
+        after.append(st.copy())
+    free = [i for i, s in enumerate(after) if s.contact_force_N > 0]
+    last_contact = free[-1] + 1 if free else 0
+    assert last_contact < 1500, "the arm did not leave the box"
+    ext = np.array([s.tau_ext_Nm for s in after[last_contact:]])
+    tiny = np.finfo(np.float64).tiny
+    assert not np.any((ext != 0) & (np.abs(ext) < tiny)), "tau_ext holds subnormal values"
+    assert np.abs(ext[0]).max() > 1e-3  # it decays from a contact value
+    zero_from = int(np.argmax(np.all(ext == 0, axis=1)))
+    assert np.all(ext[zero_from:] == 0) and zero_from > 0
+    # 30 Hz first-order filter at 1 kHz: 1e-15 of the contact value 184 steps after the
+    # last contact point (MuJoCo keeps touching points a few ten steps after the force is 0)
+    assert zero_from <= 400
+    assert np.abs(ext[zero_from - 1]).max() < 1e-12
+
+
 def test_deterministic_repeat(fr3: FR3Emulator) -> None:
     a, _ = _run_into_box(fr3, 400)
     b, _ = _run_into_box(FR3Emulator(), 400)
