@@ -47,6 +47,9 @@ CHROMIUM_ARGS = (
     "--disable-sync",
 )
 READY_LINE = "browser page live"
+SCREENSHOT_FAILED_LINE = "browser screenshot failed"
+SCREENSHOT_TIMEOUT_MS = 90_000
+"""How long the end's screenshot may take (the soak gives the browser 150 s to stop)."""
 END_LIVE_LINE = "browser page still live at the end"
 END_DEAD_LINE = "browser page not live at the end"
 """What ``--check-at-end`` prints when the page is closed (SIGTERM or ``--seconds``)."""
@@ -283,6 +286,7 @@ def browse(
     :data:`PAGE_MEMORY_LINE` that often from then on, and a :data:`PLOTS_WATCH_LINE` when
     the charts that do not advance change (:class:`PlotsWatch`).
     """
+    from playwright.sync_api import Error as PlaywrightError
     from playwright.sync_api import sync_playwright
 
     stop = threading.Event()
@@ -300,7 +304,12 @@ def browse(
                 live = bool(page.evaluate(LIVE_JS))
                 print(END_LIVE_LINE if live else END_DEAD_LINE, flush=True)
                 print(page_plots_line(page), flush=True)
-                page.screenshot(path=screenshot)
+                try:
+                    # the page draws its 3D view in software: on a loaded machine a frame for
+                    # the screenshot took over 30 s (soak n), Playwright's default timeout
+                    page.screenshot(path=screenshot, animations="disabled", timeout=SCREENSHOT_TIMEOUT_MS)
+                except PlaywrightError as exc:
+                    print(f"{SCREENSHOT_FAILED_LINE}: {str(exc).splitlines()[0]}", flush=True)
         finally:
             browser.close()
     return 0

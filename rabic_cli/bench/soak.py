@@ -242,7 +242,7 @@ def _stop_children(children: list[Child]) -> None:
     summary on a loaded machine), then the loop."""
     ui = [c for c in children if c.name in ("dashboard", "browser")]
     recorder = [c for c in children if c.name == "recorder"]
-    stop_all(ui, timeout_s=60)  # the browser takes the page's screenshot first
+    stop_all(ui, timeout_s=150)  # the browser checks the page and takes its screenshot first
     stop_all(recorder, timeout_s=RECORDER_STOP_TIMEOUT_S)
     stop_all([c for c in children if c not in ui and c not in recorder], timeout_s=15)
 
@@ -441,6 +441,7 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
     observers: Observers | None = None
     seen: Observed | None = None
     t0 = 0
+    rows_end: int | None = None
     browser: Child | None = None
     if cfg.stall_s > 0:
         print(f"soak: the machine's own stalls, {cfg.stall_s:g} s ...", flush=True)
@@ -508,6 +509,7 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
                     rows.append(_row(len(rows), t0, now, row_start, tally, peaks, sampler, tail, browser))
                     print(row_line(rows[-1], n_rows), flush=True)
                     row_start, next_row = now, next_row + int(cfg.row_s * 1e9)
+                    rows_end = now
                     if now >= end_ns:
                         break
                 _check_alive(children)
@@ -519,6 +521,7 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
                 if now - row_start > 1e9:  # the part-row up to Ctrl-C
                     rows.append(_row(len(rows), t0, now, row_start, tally, peaks, sampler, tail, browser))
                     print(row_line(rows[-1], n_rows), flush=True)
+                    rows_end = now
         except ChildError as exc:
             error = str(exc)
             print(f"soak: stopped: {exc}", file=sys.stderr, flush=True)
@@ -542,6 +545,10 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
     if seen is not None:
         add_observed_stalls(rows, t0, seen)
     summary = summarize(rows, cfg.warmup_s)
+    # trips once the rows had ended, while the soak stopped its processes (the page first)
+    summary["reflex_trips_at_stop"] = (
+        sum(1 for _, trip, _ in tally.trips if trip >= rows_end) if rows_end is not None else 0
+    )
     if seen is not None:
         summary["observed_stalls"] = observed_summary(seen, tally.trips, t0)
     summary["scenario_restarts"] = {"sent": restarts_sent, "seen_in_health": tally.restarts}

@@ -148,15 +148,25 @@ def goals(
 
     ``page_live``: at the end the page's banner said robot and controller live and every
     chart on screen still drew and advanced (``dashboard.headless.END_PLOTS_LINE``)."""
-    growth = [g for g in summary["rss_growth_MB"].values() if g is not None]
+    # The browser is chromium standing in for the user's: its RSS moves by tens of MB with its
+    # own caches while the page's JS heap and DOM stay flat (2026-12-24 soaks h, k, m, n:
+    # +16.1, -26.6, +49.3, +10.0 MB, heap floors 23.4->20.5 ... 25.2->22.8 MB), so the
+    # goal holds the project's processes to the RSS bound and the page to the same bound on
+    # its JS heap floor (page_memory_change); the browser's RSS is reported, not a goal.
+    growth = [g for k, g in summary["rss_growth_MB"].items() if g is not None and k != "browser"]
+    page = summary.get("page_memory")
+    heap = page["js_heap_MB"] if page else None
     drifts = [summary[k]["worst_ratio"] for k in ("phi_drift", "psi_drift") if summary[k] is not None]
     drifts = [d for d in drifts if d is not None]
     rate = summary["miss_rate"]
     return {
-        "no_reflex": summary["reflex_trips"] == 0,
+        "no_reflex": summary["reflex_trips"] == 0 and not summary.get("reflex_trips_at_stop"),
         f"success_rate_min>={SUCCESS_RATE_GOAL}": summary["success_rate_min"] >= SUCCESS_RATE_GOAL,
         f"miss_rate<={MISS_RATE_GOAL}": None if rate is None else rate <= MISS_RATE_GOAL,
         f"rss_growth<={RSS_GOAL_MB}MB": (max(growth) <= RSS_GOAL_MB) if growth else None,
+        f"page_heap_growth<={RSS_GOAL_MB}MB": None
+        if heap is None or None in heap
+        else heap[1] - heap[0] <= RSS_GOAL_MB,
         "recording_nothing_lost": None
         if recording is None
         else bool(recording["complete"] and all(v["lost"] == 0 for v in recording["kinds"].values())),
@@ -172,7 +182,8 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
     lines = [
         f"soak: {s['seconds'] / 60:.1f} min in {s['rows']} rows, {s['cycles']} cycles",
         f"misses {s['misses']} ({rate}), longest run {s['consecutive_misses_max']}, "
-        f"success rate min {s['success_rate_min']:.2f}, reflex trips {s['reflex_trips']}",
+        f"success rate min {s['success_rate_min']:.2f}, reflex trips {s['reflex_trips']}"
+        + (f" (+{s['reflex_trips_at_stop']} while stopping)" if s.get("reflex_trips_at_stop") else ""),
         f"round trip µs: p50 {_fmt(rtt['p50_median_of_rows'])}, p99 ≤ {_fmt(rtt['p99_max_of_rows'])}, "
         f"max {_fmt(rtt['max'])}",
         "cpu % (mean): " + ", ".join(f"{k} {v}" for k, v in s["cpu_percent_mean"].items()),

@@ -46,7 +46,7 @@ import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import IO, Any
 
 BURST_NS = 20_000_000
 """Spin this long between rests [ns] (duty cycle 20/22 ≈ 91 % < the 95 % RT limit)."""
@@ -467,15 +467,24 @@ def main(argv: list[str] | None = None) -> int:
     if ns.observe:
         signal.signal(signal.SIGTERM, lambda _sig, _frame: _STOP.__setitem__(0, True))
         late, wakeups, t0, t1 = observe(ns.seconds)
-        json.dump(
-            {"cpu": ns.cpu, "rt": rt, "wakeups": wakeups, "t0_ns": t0, "t1_ns": t1, "gaps": late}, sys.stdout
-        )
+        report: dict[str, Any] = {"cpu": ns.cpu, "rt": rt, "wakeups": wakeups, "t0_ns": t0, "t1_ns": t1}
+        report["gaps"] = late
     else:
         gaps, spun, iterations = spin(ns.seconds)
-        json.dump(
-            {"cpu": ns.cpu, "rt": rt, "spun_ns": spun, "iterations": iterations, "gaps": gaps}, sys.stdout
-        )
+        report = {"cpu": ns.cpu, "rt": rt, "spun_ns": spun, "iterations": iterations, "gaps": gaps}
+    write_report(report, sys.stdout)
     return 0
+
+
+def write_report(report: dict[str, Any], out: IO[str]) -> None:
+    """Write a spinner's or observer's ``report`` as JSON at normal priority: encoded at
+    SCHED_FIFO above the loop, half an hour of late wake-ups (~50 k, ~40 ms) held the loop's
+    CPU for over 20 ms and tripped the reflex as the observers ended (soak n, 0.5 s after
+    its half hour)."""
+    if os.sched_getscheduler(0) != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    out.write(json.dumps(report))
+    out.flush()
 
 
 if __name__ == "__main__":

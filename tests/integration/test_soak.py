@@ -130,6 +130,10 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
     assert seen["rt"] is True, seen
     assert MINUTES * 60 * 0.95 <= seen["observed_s"] <= MINUTES * 60 + 30, seen
     assert seen["trips"] >= summary["reflex_trips"] and len(seen["trip_detail"]) == seen["trips"], seen
+    # trips while the soak stopped its processes are counted apart (and fail the no-reflex goal)
+    assert 0 <= summary["reflex_trips_at_stop"] <= seen["trips"] - summary["reflex_trips"], summary
+    no_trip = summary["reflex_trips"] == 0 and summary["reflex_trips_at_stop"] == 0
+    assert result["goals"]["no_reflex"] == no_trip, result["goals"]
     assert set(seen["ge_ms_per_cpu"]) == {"1", "10"}, seen
     for r in rows:
         assert set(r["observed_stalls_ge_ms"]) == {"1", "10"}, r

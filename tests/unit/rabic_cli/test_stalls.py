@@ -271,3 +271,24 @@ def test_observers_stopped_early_report_what_they_saw() -> None:
     assert len(seen.late_by_cpu[0]) >= 3
     t0, t1 = seen.span_ns
     assert seen.stalls_between(t0, t1, min_ns=1_500_000)
+
+
+REPORT_PROBE = """
+import io, json, os
+from rabic_cli.bench.stalls import write_report
+os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(90))
+out = io.StringIO()
+write_report({"gaps": [[1, 2]] * 3}, out)
+print(json.dumps({"policy": os.sched_getscheduler(0), "text": out.getvalue()}))
+"""
+
+
+@pytest.mark.skipif(not _can_use_fifo(), reason="needs SCHED_FIFO (root or CAP_SYS_NICE)")
+def test_a_report_is_written_at_normal_priority() -> None:
+    """An observer at SCHED_FIFO 90 writes its report at SCHED_OTHER: encoded above the loop,
+    a long run's report took the loop's CPU long enough to trip the reflex."""
+    out = subprocess.run([sys.executable, "-c", REPORT_PROBE], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout)
+    assert got["policy"] == os.SCHED_OTHER
+    assert json.loads(got["text"]) == {"gaps": [[1, 2]] * 3}
