@@ -42,6 +42,7 @@ from rabic_cli.bench.results import (
     loop_figures,
     tree_cpu_s,
 )
+from rabic_cli.bench.stalls import Observed, Observers, stalls_during_loop
 from rabic_contract.codec import decode_health
 from rabic_contract.errors import DecodeError
 from rabic_contract.keys import RobotKeys
@@ -95,6 +96,8 @@ def measure_with_dashboard(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any
         with contextlib.suppress(DecodeError):
             last[0] = decode_health(sample.payload.to_bytes())
 
+    observers: Observers | None = None
+    seen: Observed | None = None
     t_start = time.monotonic()
     try:
         with open_session(ZenohOptions(hub_endpoint=hub)) as session:
@@ -115,6 +118,7 @@ def measure_with_dashboard(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any
                 page_ready_s = time.monotonic() - t_start
                 time.sleep(2.0)  # the page's first frames (shader compilation) settle
                 procs = {c.name: psutil.Process(c.pid) for c in children}
+                observers = Observers(cfg.seconds) if cfg.observe_stalls else None
                 h0 = last[0]
                 c0 = {name: tree_cpu_s(p) for name, p in procs.items()}
                 w0 = time.monotonic()
@@ -122,7 +126,10 @@ def measure_with_dashboard(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any
                 c1 = {name: tree_cpu_s(p) for name, p in procs.items()}
                 wall = time.monotonic() - w0
                 h1 = last[0]
+                seen = observers.result() if observers is not None else None
             finally:
+                if observers is not None:
+                    observers.close()
                 stop_all(children, timeout_s=10)
                 time.sleep(0.2)
                 sub.undeclare()
@@ -144,6 +151,7 @@ def measure_with_dashboard(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any
         **loop_figures(stats),
         "cpu_percent": cpu_percent(c0, c1, wall),
         "window": window,
+        **stalls_during_loop(stats, seen),
         "page_ready_s": round(page_ready_s, 1),
         "pinning": {
             "cpus": sorted(allowed),

@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import psutil
 
 from rabic_cli.bench.results import (
@@ -27,7 +26,7 @@ from rabic_cli.bench.results import (
     loop_figures,
     write_json,
 )
-from rabic_cli.bench.stalls import Observers, measure_stalls, miss_coincidence, trips_in_loop
+from rabic_cli.bench.stalls import Observers, measure_stalls, stalls_during_loop
 from rabic_cli.bench.udp import ping
 from rabic_contract.clock import summarize_us
 from rabic_contract.proc import Child, free_port, stop_all
@@ -106,11 +105,7 @@ def measure_loop(cfg: LoopBenchConfig, workdir: Path) -> dict[str, Any]:
         if observers is not None:
             observers.close()
         stop_all(children, timeout_s=10)
-    extra: dict[str, Any] = {}
-    if seen is not None:
-        with np.load(stats) as z:
-            miss_ns = z["miss_ns"].tolist()
-            extra["stalls_during_loop"] = miss_coincidence(miss_ns, seen) | trips_in_loop(miss_ns, seen)
+    extra = stalls_during_loop(stats, seen)
     return {
         "seconds": cfg.seconds,
         "model": cfg.model,

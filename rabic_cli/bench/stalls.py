@@ -46,6 +46,7 @@ import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import IO, Any
 
 BURST_NS = 20_000_000
@@ -444,6 +445,18 @@ def miss_coincidence(miss_ns: Sequence[int], seen: Observed, period_ns: int = PE
         "share_of_periods": round(periods / seen.wakeups, 5) if seen.wakeups else None,
         "late_wakeups_per_cpu": {str(c): len(g) for c, g in sorted(seen.late_by_cpu.items())},
     }
+
+
+def stalls_during_loop(stats: Path, seen: Observed | None) -> dict[str, Any]:
+    """``{"stalls_during_loop": …}``: the loop's misses (the emulator's ``stats`` file) against
+    what the observers saw, and each reflex trip told apart; ``{}`` without observers."""
+    if seen is None:
+        return {}
+    import numpy as np
+
+    with np.load(stats) as z:
+        miss_ns = z["miss_ns"].tolist()
+    return {"stalls_during_loop": miss_coincidence(miss_ns, seen) | trips_in_loop(miss_ns, seen)}
 
 
 def main(argv: list[str] | None = None) -> int:
