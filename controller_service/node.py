@@ -7,6 +7,8 @@ more than 50 ms is reported stale; on its return the controller restarts on the 
 robot (integrators and estimates reset, reference aligned), so there is no torque jump.
 Every command's rate limit runs from the torque the state says the robot applies (its
 ``tau_cmd``), as the robot's own limit does: a command the robot would clip is never sent.
+After falling behind it answers the newest of the states queued up, not each in turn
+(libfranka's rule; :meth:`ControllerNode._superseded`).
 """
 
 from __future__ import annotations
@@ -50,6 +52,14 @@ from rabic_contract.rt import RealtimeConfig, RealtimeScope
 log = logging.getLogger("rabic.controller")
 
 _SAFE_STOP = (MODE_REFLEX, MODE_ESTOP)
+_NO_FLOOR = 1 << 62
+
+BACK_TO_BACK_NS = 300_000
+"""A state whose callback begins within this of the previous callback's end was queued
+behind it [ns]: a queued sample is handed over at once, even on a slowed machine. What
+makes a skip safe is the age test (:meth:`ControllerNode._superseded`); this one only keeps
+the controller from skipping a state it waited for, whatever its clock says. Any value
+under one period keeps lock-step safe."""
 
 StateHook = Callable[[StateMsg, Controller], None]
 
@@ -78,6 +88,9 @@ class ControllerNodeConfig:
         rt: the process's real-time settings (SCHED_FIFO, pinning, locked memory).
         step_samples: how many of the latest step times :attr:`ControllerNode.step_us`
             keeps (10 000: the last 10 s at 1 kHz; a benchmark asks for the whole run).
+        skip_superseded: after falling behind, answer only the newest of the states queued
+            up, as libfranka's ``receiveRobotState`` does (see :meth:`ControllerNode._superseded`);
+            False answers every one in order, each too late.
     """
 
     robot_id: str
@@ -89,6 +102,7 @@ class ControllerNodeConfig:
     align_first: bool = True
     rt: RealtimeConfig = field(default_factory=RealtimeConfig)
     step_samples: int = 10_000
+    skip_superseded: bool = True
 
 
 class ControllerNode:
@@ -126,7 +140,11 @@ class ControllerNode:
         self.stale_events = 0
         self.out_of_order = 0
         self.repeated = 0
+        self.superseded = 0
         self._last_seq = -1
+        self._lag_floor_ns = _NO_FLOOR
+        self._step_end_ns = 0
+        self._period_ns = 1_000_000
         self._last_cmd: bytes | None = None
         self._reclaim = threading.Event()
         self._lost: LeaseRefused | None = None
@@ -268,11 +286,17 @@ class ControllerNode:
         if self._halt.is_set():
             return
         now = time.monotonic_ns()
+        try:
+            self._step(sample, now)
+        finally:
+            self._step_end_ns = time.monotonic_ns()
+
+    def _step(self, sample: zenoh.Sample, now: int) -> None:
         msg = self._decode(sample)
         if msg is None:
             return
         with self._step_lock:
-            if self._repeated(msg, now) or self._reordered(msg):
+            if self._superseded(msg, now) or self._repeated(msg, now) or self._reordered(msg):
                 return
             ctrl = self._controller_for(msg.state)
             st = msg.state
@@ -305,6 +329,41 @@ class ControllerNode:
             self.rejected.add(exc)
             self._rlog.warning(exc.reason, "rejected state: %s", exc)
             return None
+
+    def _superseded(self, msg: StateMsg, now_ns: int) -> bool:
+        """Skip a state that queued up behind a slow step and is already a period old: the
+        robot has sent a newer one, which is behind it in the queue, and answers this one
+        only as stale (counted in :attr:`superseded`). This is libfranka's rule: its
+        ``receiveRobotState`` drains the socket and answers the newest state only. Without
+        it, a controller slowed for ~40 ms (soak o) answered 38 queued states in order, each
+        2-7 ms late, and the robot tripped its 20-miss reflex.
+
+        A state counts as queued when its callback began within :data:`BACK_TO_BACK_NS` of
+        the previous one's end (a state that the callback waited for is the newest there
+        is: never skipped). Its age is ``now − t_send`` minus the lowest such lag seen (the
+        transport's floor, which also absorbs the offset of a robot clock on another host;
+        it follows a clock that drifts up with a ~1000-state time constant): over one
+        period, the robot's window for it has closed. Lock-step skips nothing: its robot
+        sends a state only after our last command reached it, so a state that is queued
+        (back within less than a period of our step's end) is less than a period old.
+        """
+        lag = now_ns - msg.t_send_ns
+        floor = self._lag_floor_ns
+        if lag < floor:
+            self._lag_floor_ns = floor = lag
+        else:
+            self._lag_floor_ns = floor + ((lag - floor) >> 10)
+        if (
+            not self.cfg.skip_superseded
+            or self._first
+            or self.stale
+            or now_ns - self._step_end_ns > BACK_TO_BACK_NS
+            or lag - floor <= self._period_ns
+            or msg.seq <= self._last_seq
+        ):
+            return False
+        self.superseded += 1
+        return True
 
     def _repeated(self, msg: StateMsg, now_ns: int) -> bool:
         """The robot sent the state again (lock-step: it still waits for our answer) or the
@@ -352,6 +411,7 @@ class ControllerNode:
         if not self._first:
             self.resets += 1
             log.info("restarting %s on the moving robot at t = %.3f s", ctrl.kind, st.time_s)
+        self._lag_floor_ns = _NO_FLOOR  # a robot back from stale may be another process, or host
         ctrl.reset(
             st.time_s,
             st.q_rad,
@@ -396,6 +456,7 @@ class ControllerNode:
         s = self.session
         self._encoder = CommandEncoder(cfg.controller_id, meta.dof)
         self._states_in = StateDecoder(meta.robot_id, meta.dof)
+        self._period_ns = meta.period_ns
         self._tele_every = telemetry_every(meta.period_s, cfg.telemetry_hz)
         # real time first, then the state subscription: entering the scope locks memory,
         # which stalls every thread for up to ~100 ms here (mlockall faults the heap in);

@@ -33,6 +33,7 @@ class ControllerRunConfig:
     log_file: str | None = None
     stats_file: str | None = None
     rt: RealtimeConfig = field(default_factory=RealtimeConfig)
+    skip_superseded: bool = True
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,6 +54,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--scenario-start",
         action="store_true",
         help="the robot starts at θd(0): start the reference at θd (scenario runs)",
+    )
+    parser.add_argument(
+        "--answer-every-state",
+        dest="skip_superseded",
+        action="store_false",
+        help="after falling behind, answer every queued state in order (each too late) instead of "
+        "only the newest, as libfranka does (the default)",
     )
     parser.add_argument("--verbose", action="store_true")
     add_rt_arguments(parser)
@@ -75,6 +83,7 @@ def run(ns: argparse.Namespace) -> int:
             stats_file=ns.stats,
             align_first=not ns.scenario_start,
             rt=rt_from_args(ns),
+            skip_superseded=ns.skip_superseded,
         )
     )
 
@@ -94,6 +103,7 @@ def serve(cfg: ControllerRunConfig) -> int:
         align_first=cfg.align_first,
         meta_timeout_s=cfg.meta_timeout_s,
         rt=cfg.rt,
+        skip_superseded=cfg.skip_superseded,
         step_samples=max(cfg.steps or 0, STATS_SAMPLES) if cfg.stats_file else 10_000,
     )
     with open_session(cfg.zenoh) as session:
@@ -132,7 +142,8 @@ def serve(cfg: ControllerRunConfig) -> int:
         step = node.step_us.summary()
         log.info(
             "controller stopped: %d states served, %d restarts, %d stale events, %d rejected, "
-            "%d out of order, %d repeated; control step (state received → command sent) µs over "
+            "%d out of order, %d repeated, %d superseded (queued and already late: skipped); "
+            "control step (state received → command sent) µs over "
             "the last %d: p50 %.0f, p99 %.0f, max %.0f",
             served,
             node.resets,
@@ -140,6 +151,7 @@ def serve(cfg: ControllerRunConfig) -> int:
             node.rejected.total,
             node.out_of_order,
             node.repeated,
+            node.superseded,
             len(node.step_us),
             step.p50_us,
             step.p99_us,

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import statistics
 from pathlib import Path
 from typing import Any
 
@@ -90,9 +89,13 @@ def page_memory_change(rows: list[dict[str, Any]], warmup_s: float) -> dict[str,
 
     The lowest, not the first and last: even after a forced collection the readings fall in
     two bands (~20 and ~36 MB, row to row, in a 15-minute soak), and a leak raises the floor.
-    The floor is fragile where one third holds a single low-band reading and the other none
+    The floor alone is fragile where one third holds a low-band reading and the other none
     (soak o, 2026-12-25: floors 18.3 → 38.5 MB, every reading of both thirds but that one
-    35–42 MB): ``js_heap_median_MB``, the median of each third, is what the goal reads.
+    35–42 MB), and so is the median where the bands' shares change (a 15-minute soak:
+    20.2 → 35.6 MB, floors 19.2 → 20.3). A leak raises every reading, so both the lowest
+    and the highest of a third; a band present in one third only moves one of them.
+    ``js_heap_growth_MB``, what the goal reads, is the smaller of the floor's and the
+    peak's (``js_heap_peak_MB``) rise.
     """
     seen = [r["page_memory"] for r in rows if r["t_end_s"] >= warmup_s - 1e-6 and r.get("page_memory")]
     n = len(seen) // 3
@@ -104,13 +107,16 @@ def page_memory_change(rows: list[dict[str, Any]], warmup_s: float) -> dict[str,
         known = [h for h in part if h is not None]
         return min(known) if known else None
 
-    def median(part: list[float | None]) -> float | None:
-        known = sorted(h for h in part if h is not None)
-        return statistics.median(known) if known else None
+    def peak(part: list[float | None]) -> float | None:
+        known = [h for h in part if h is not None]
+        return max(known) if known else None
 
+    first, last = [floor(heaps[:n]), floor(heaps[-n:])], [peak(heaps[:n]), peak(heaps[-n:])]
+    rises = [b[1] - b[0] for b in (first, last) if b[0] is not None and b[1] is not None]
     return {
-        "js_heap_MB": [floor(heaps[:n]), floor(heaps[-n:])],
-        "js_heap_median_MB": [median(heaps[:n]), median(heaps[-n:])],
+        "js_heap_MB": first,
+        "js_heap_peak_MB": last,
+        "js_heap_growth_MB": round(min(rises), 2) if len(rises) == 2 else None,
         "dom_nodes": [seen[0]["dom_nodes"], seen[-1]["dom_nodes"]],
     }
 
@@ -161,10 +167,10 @@ def goals(
     # own caches while the page's JS heap and DOM stay flat (2026-12-24 soaks h, k, m, n:
     # +16.1, -26.6, +49.3, +10.0 MB, heap floors 23.4->20.5 ... 25.2->22.8 MB), so the
     # goal holds the project's processes to the RSS bound and the page to the same bound on
-    # its JS heap's median (page_memory_change); the browser's RSS is reported, not a goal.
+    # its JS heap (page_memory_change); the browser's RSS is reported, not a goal.
     growth = [g for k, g in summary["rss_growth_MB"].items() if g is not None and k != "browser"]
     page = summary.get("page_memory")
-    heap = page.get("js_heap_median_MB") if page else None
+    heap_growth = page.get("js_heap_growth_MB") if page else None
     drifts = [summary[k]["worst_ratio"] for k in ("phi_drift", "psi_drift") if summary[k] is not None]
     drifts = [d for d in drifts if d is not None]
     rate = summary["miss_rate"]
@@ -173,9 +179,7 @@ def goals(
         f"success_rate_min>={SUCCESS_RATE_GOAL}": summary["success_rate_min"] >= SUCCESS_RATE_GOAL,
         f"miss_rate<={MISS_RATE_GOAL}": None if rate is None else rate <= MISS_RATE_GOAL,
         f"rss_growth<={RSS_GOAL_MB}MB": (max(growth) <= RSS_GOAL_MB) if growth else None,
-        f"page_heap_growth<={RSS_GOAL_MB}MB": None
-        if heap is None or None in heap
-        else heap[1] - heap[0] <= RSS_GOAL_MB,
+        f"page_heap_growth<={RSS_GOAL_MB}MB": None if heap_growth is None else heap_growth <= RSS_GOAL_MB,
         "recording_nothing_lost": None
         if recording is None
         else bool(recording["complete"] and all(v["lost"] == 0 for v in recording["kinds"].values())),
@@ -203,11 +207,12 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
     page = s.get("page_memory")
     if page:
         heap, nodes = page["js_heap_MB"], page["dom_nodes"]
-        med = page.get("js_heap_median_MB") or [None, None]
+        top = page.get("js_heap_peak_MB") or [None, None]
         lines.append(
-            f"page after {s['rss_growth_after_s']:.0f} s: JS heap median (first / last third) "
-            f"{_fmt(med[0], '.1f')} → {_fmt(med[1], '.1f')} MB, floor {_fmt(heap[0], '.1f')} → "
-            f"{_fmt(heap[1], '.1f')} MB, DOM elements {nodes[0]} → {nodes[1]}"
+            f"page after {s['rss_growth_after_s']:.0f} s: JS heap (first / last third) floor "
+            f"{_fmt(heap[0], '.1f')} → {_fmt(heap[1], '.1f')} MB, peak {_fmt(top[0], '.1f')} → "
+            f"{_fmt(top[1], '.1f')} MB (growth {_fmt(page.get('js_heap_growth_MB'), '+.1f')}), "
+            f"DOM elements {nodes[0]} → {nodes[1]}"
         )
     plots = s.get("page_plots_at_end")
     if plots:

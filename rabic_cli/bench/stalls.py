@@ -490,10 +490,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def write_report(report: dict[str, Any], out: IO[str]) -> None:
-    """Write a spinner's or observer's ``report`` as JSON at normal priority: encoded at
-    SCHED_FIFO above the loop, half an hour of late wake-ups (~50 k, ~40 ms) held the loop's
-    CPU for over 20 ms and tripped the reflex as the observers ended (soak n, 0.5 s after
-    its half hour)."""
+    """Write a spinner's or observer's ``report`` as JSON at normal priority: encoding at
+    SCHED_FIFO above the loop holds the loop's CPU (100 k wake-ups take 73 ms on this VM, the
+    reflex needs 20): soak n tripped the reflex the moment its observers were told to stop,
+    0.5 s after its half hour."""
     if os.sched_getscheduler(0) != os.SCHED_OTHER:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     out.write(json.dumps(report))

@@ -34,12 +34,19 @@ def test_the_soak_reports_the_page_heap_floor_of_the_first_and_last_third() -> N
         for i, h in enumerate(heaps)
     ]
     out = page_memory_change(rows, 60.0)
-    assert out == {"js_heap_MB": [19.2, 20.3], "dom_nodes": [1225, 1225]}  # no leak: the floor holds
+    # no leak: the floor holds (the last third's median is in the high band: 35.6 against 20.2)
+    assert out == {
+        "js_heap_MB": [19.2, 20.3],
+        "js_heap_peak_MB": [37.2, 36.6],
+        "js_heap_growth_MB": -0.6,
+        "dom_nodes": [1225, 1225],
+    }
     leaking = [
         {**r, "page_memory": {"js_heap_MB": 20.0 + i, "dom_nodes": 1225 + i}} for i, r in enumerate(rows)
     ]
     out = page_memory_change(leaking, 60.0)
     assert out is not None and out["js_heap_MB"] == [20.0, 30.0] and out["dom_nodes"] == [1225, 1239]
+    assert out["js_heap_peak_MB"] == [24.0, 34.0] and out["js_heap_growth_MB"] == 10.0
     assert page_memory_change(rows[:2], 60.0) is None
 
 

@@ -16,7 +16,8 @@ def _summary(**over: Any) -> dict[str, Any]:
         "rss_growth_MB": {"emulator": 0.0, "recorder": 3.4, "dashboard": 1.0, "browser": 49.3},
         "page_memory": {
             "js_heap_MB": [18.3, 38.5],
-            "js_heap_median_MB": [38.4, 41.6],
+            "js_heap_peak_MB": [41.4, 42.5],
+            "js_heap_growth_MB": 1.1,
             "dom_nodes": [1285, 1285],
         },
         "phi_drift": {"worst_ratio": 1.0},
@@ -29,9 +30,9 @@ def _summary(**over: Any) -> dict[str, Any]:
 def test_the_browser_s_rss_is_not_a_goal_its_page_s_heap_is() -> None:
     g = goals(_summary(), None, True)
     assert g["rss_growth<=5.0MB"] is True  # chromium's own +49 MB is reported, not held to it
-    assert g["page_heap_growth<=5.0MB"] is True  # the medians (soak o's floors rose 20 MB: one low reading)
+    assert g["page_heap_growth<=5.0MB"] is True  # soak o's floor rose 20 MB (one low reading), its peak 1.1
     assert g["no_reflex"] and g["dashboard_live_at_end"] and g["recording_nothing_lost"] is None
-    leak = {"js_heap_MB": [20.0, 26.0], "js_heap_median_MB": [21.0, 27.0], "dom_nodes": [1285, 1900]}
+    leak = {"js_heap_MB": [20.0, 26.0], "js_heap_growth_MB": 6.0, "dom_nodes": [1285, 1900]}
     leak = goals(_summary(page_memory=leak), None, True)
     assert leak["page_heap_growth<=5.0MB"] is False
     grown = _summary(rss_growth_MB={"emulator": 0.0, "recorder": 5.5, "browser": -3.0})
@@ -44,9 +45,9 @@ def test_a_trip_while_stopping_fails_no_reflex() -> None:
     assert goals(_summary(reflex_trips=1), None, True)["no_reflex"] is False
 
 
-def test_the_page_s_heap_per_third_floor_and_median() -> None:
+def test_the_page_s_heap_per_third_floor_and_peak() -> None:
     """Two bands of readings: one low reading in the first third moves the floor by 20 MB,
-    not the median (soak o)."""
+    not the peak (soak o's readings): the growth is the smaller rise."""
     heaps = [41.2, 18.3, 41.4, 37.7, 35.0, 37.3, 39.7, 39.2, 36.2, 40.0, 41.3, 41.9, 40.5, 25.0, 40.2]
     rows = [
         {"t_end_s": 60.0 * (i + 1), "page_memory": {"js_heap_MB": h, "dom_nodes": 1285}}
@@ -55,5 +56,6 @@ def test_the_page_s_heap_per_third_floor_and_median() -> None:
     got = page_memory_change(rows, 60.0)
     assert got is not None
     assert got["js_heap_MB"] == [18.3, 25.0]
-    assert got["js_heap_median_MB"] == [37.7, 40.5]
+    assert got["js_heap_peak_MB"] == [41.4, 41.9]
+    assert got["js_heap_growth_MB"] == 0.5
     assert got["dom_nodes"] == [1285, 1285]
