@@ -88,15 +88,20 @@ def _feed(n: ControllerNode, commands: Collector, monkeypatch: pytest.MonkeyPatc
     return [c.state_seq for c in commands.snapshot()]
 
 
-def test_a_backlog_is_answered_at_its_newest_state(
-    node: ControllerNode, zsession: zenoh.Session, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def _answered(n: ControllerNode, zsession: zenoh.Session, monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """:func:`_feed`, with the commands read from the session."""
     commands = Collector(lambda b: decode_command(b, 7))
     sub = zsession.declare_subscriber(RobotKeys.for_robot("fr3").command, commands)
     try:
-        answered = _feed(node, commands, monkeypatch)
+        return _feed(n, commands, monkeypatch)
     finally:
         sub.undeclare()
+
+
+def test_a_backlog_is_answered_at_its_newest_state(
+    node: ControllerNode, zsession: zenoh.Session, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    answered = _answered(node, zsession, monkeypatch)
     assert answered == [0, 1, 2, 7, 8], answered  # 3-6 were a period old and queued: skipped
     assert node.superseded == 4
     assert node.states == 5
@@ -106,11 +111,6 @@ def test_a_backlog_is_answered_at_its_newest_state(
 def test_answer_every_state_answers_the_backlog_in_order(
     node: ControllerNode, zsession: zenoh.Session, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    commands = Collector(lambda b: decode_command(b, 7))
-    sub = zsession.declare_subscriber(RobotKeys.for_robot("fr3").command, commands)
-    try:
-        answered = _feed(node, commands, monkeypatch)
-    finally:
-        sub.undeclare()
+    answered = _answered(node, zsession, monkeypatch)
     assert answered == list(range(9)), answered
     assert node.superseded == 0
