@@ -28,11 +28,16 @@ class ReferenceModel:
         delta, delta_dot, delta_ddot, theta_r, theta_r_dot, theta_r_ddot: row views.
     """
 
-    def __init__(self, params: ImpedanceParams, ref: FloatArray | None = None) -> None:
-        """Set up the model; ``ref``: array of shape (3, dof) to keep :attr:`ref` in (default: new)."""
+    def __init__(
+        self, params: ImpedanceParams, ref: FloatArray | None = None, state: FloatArray | None = None
+    ) -> None:
+        """Set up the model; ``ref``, ``state``: arrays of shape (3, dof) to keep :attr:`ref`
+        and :attr:`state` in (default: new; an owner that computes the model itself, as
+        :class:`~controller_service.rabic.RabicController` does, passes rows of its own)."""
         n = params.dof
-        if ref is not None and ref.shape != (3, n):
-            raise ValueError(f"ref has shape {ref.shape}, expected (3, {n})")
+        for name, a in (("ref", ref), ("state", state)):
+            if a is not None and a.shape != (3, n):
+                raise ValueError(f"{name} has shape {a.shape}, expected (3, {n})")
         self.params = params
         inv_Mr = 1.0 / np.asarray(params.Mr, dtype=np.float64)
         self._inv_Mr = inv_Mr
@@ -40,7 +45,8 @@ class ReferenceModel:
         self._neg_KB = -np.vstack([np.asarray(params.Kr), np.asarray(params.Br)]) * inv_Mr
         self._tau_d_over_Mr = np.asarray(params.tau_d, dtype=np.float64) * inv_Mr
         self._any_tau_d = bool(np.any(self._tau_d_over_Mr != 0.0))
-        self.state = np.zeros((3, n))
+        self.state = np.zeros((3, n)) if state is None else state
+        self.state.fill(0.0)
         self.delta = self.state[0]
         self.delta_dot = self.state[1]
         self.delta_ddot = self.state[2]
@@ -55,6 +61,20 @@ class ReferenceModel:
         self._tmp = np.zeros(n)
         self._dt_s = 0.0
         self._step = np.eye(2, 3)
+
+    def joint_coefficients(self) -> list[tuple[float, float, float, float]]:
+        """Per joint, as Python floats: (−Kr/Mr, −Br/Mr, 1/Mr, τd/Mr), so that
+        δ̈ = (−Kr/Mr) δ + (−Br/Mr) δ̇ − τext/Mr + τd/Mr, the products formed as :meth:`update`
+        forms them (for an owner that computes the model joint by joint)."""
+        return list(
+            zip(
+                self._neg_KB[0].tolist(),
+                self._neg_KB[1].tolist(),
+                self._inv_Mr.tolist(),
+                self._tau_d_over_Mr.tolist(),
+                strict=True,
+            )
+        )
 
     def reset(self, delta: FloatArray | None = None, delta_dot: FloatArray | None = None) -> None:
         """Set δ and δ̇ (default zero: θr ≡ θd until contact)."""

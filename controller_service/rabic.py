@@ -1,7 +1,11 @@
-"""Robust Adaptive Backstepping Impedance Control (RABIC), Eqs. 4-10, vectorised over joints.
+"""Robust Adaptive Backstepping Impedance Control (RABIC), Eqs. 4-10, joint by joint.
 
 One tick (:meth:`RabicController.compute`), in the order of RABIC_NOTES.md's discrete
-algorithm, all joints at once; each step is a method named after what it computes:
+algorithm, for each joint in turn, in Python floats on one array of rows (numpy views of it
+for everyone who reads the signals). Why not numpy: on 7-9 joints a numpy call costs its
+overhead, not its arithmetic, and the tick takes ~40 of them; the same steps in floats take
+about half the time, and less again in the 1 kHz loop, where each step runs on cold caches
+after ~1 ms of Zenoh and kernel work (``rabic bench controller``; README, "The loop"):
 
 ====  ===========================  ==========================================================
 step  paper                        computes
@@ -28,6 +32,9 @@ regressor's ``∫(ξ2 − ξ20)`` is ξ1 itself). The signed powers are computed
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -38,6 +45,14 @@ from controller_service.trajectories import SineTrajectory
 
 FloatArray = NDArray[np.float64]
 
+MAX_PERIODS_PER_TICK = 10
+"""The most periods one tick integrates over: a state ``k`` periods after the last one (the
+robot skipped ticks, or the controller answered only the newest of several queued states)
+advances δ, ∫e, φ̂ and ψ̂ over ``k`` periods, as libfranka hands its callback the elapsed
+period; a longer gap (the robot's reflex is 20 periods) counts as 10 so that Euler stays
+well inside its stability bound (the stiffest reference model here, Br = 35 s⁻¹, is stable up
+to ~57 ms per step)."""
+
 
 class _Layout:
     """Where each signal lives in the controller's one array of rows (each of length dof).
@@ -46,17 +61,18 @@ class _Layout:
     rows                      signal
     ========================  =======================================================
     ``DESIRED`` (3)           θd, θ̇d, θ̈d (the trajectory evaluator writes them)
-    ``REFERENCE`` (3)         θr, θ̇r, θ̈r (the reference model writes them)
-    ``TAU``                   τ (the limiter's output)
+    ``REFERENCE`` (3)         θr, θ̇r, θ̈r
+    ``TAU``                   τ (the limiter's memory of its last output)
     ``Z``                     z
     ``GAMMA`` (m)             γ = [1, ξ1..ξ1^l1, ξ2..ξ2^l2]: ξ1 and ξ2 live in their γ rows
     ``STATES`` (m + 2)        φ̂ (m rows, term-major), ψ̂, ``xi1_offset`` = μ∫e − e0
-    ``INCREMENTS`` (m + 2)    Δt ρφ z γ (m rows), Δt ρψ |z|, Δt μ e
+    ``DELTA`` (3)             δ, δ̇, δ̈ of the reference model (its ``state``)
+    ``E``, ``E_DOT``          e, ė
+    ``TAU_HAT``               τ̂ = γ·φ̂
+    ``XI1``, ``XI2``          ξ1, ξ2 where γ has no row for them (l1 = 0, l2 = 0)
     ========================  =======================================================
 
-    ``STATES`` and ``INCREMENTS`` are adjacent, so Eqs. 9-10 and the integrator are one
-    multiply of [states; increments] by [1 − Δt σ; Δt ρ] and one add (step 6). A logger
-    copies every output with one slice assignment.
+    A logger copies every output with one slice assignment.
     """
 
     DESIRED = slice(0, 3)
@@ -66,11 +82,15 @@ class _Layout:
 
     def __init__(self, n_terms: int) -> None:
         m = n_terms
-        self.n_rows = 12 + 3 * m
+        self.n_rows = 18 + 2 * m
         self.GAMMA = slice(8, 8 + m)
         self.STATES = slice(8 + m, 10 + 2 * m)
-        self.INCREMENTS = slice(10 + 2 * m, 12 + 3 * m)
-        self.STATES_AND_INCREMENTS = slice(8 + m, 12 + 3 * m)
+        self.DELTA = slice(10 + 2 * m, 13 + 2 * m)
+        self.E = 13 + 2 * m
+        self.E_DOT = 14 + 2 * m
+        self.TAU_HAT = 15 + 2 * m
+        self.XI1 = 16 + 2 * m
+        self.XI2 = 17 + 2 * m
 
 
 class RabicController:
@@ -99,80 +119,95 @@ class RabicController:
         self.trajectory = trajectory
         lay = _Layout(m)
         self._rows = rows = np.zeros((lay.n_rows, n))
+        # the same memory as Python floats, flat (row r, joint i at r·n + i): what compute() uses
+        self._flat = rows.data.cast("B").cast("d")
         self._traj = trajectory.evaluator(out=rows[lay.DESIRED])
-        self.reference = ReferenceModel(params.impedance, ref=rows[lay.REFERENCE])
+        self.reference = ReferenceModel(params.impedance, ref=rows[lay.REFERENCE], state=rows[lay.DELTA])
         self.limiter = limiter_for(params.limits, dt_s, last_Nm=rows[lay.TAU])
-        self._gains(params, dt_s)
         # named views of the rows
         self.theta_d = self._traj.q
         self.theta_r = self.reference.theta_r
-        self.tau = rows[lay.TAU]  # = self.limiter.last_Nm
+        self.tau: FloatArray = rows[lay.TAU]  # = self.limiter.last_Nm
         self.z = rows[lay.Z]
         self.gamma = rows[lay.GAMMA]
         self.gamma[0] = 1.0
-        self.xi1 = self.gamma[1] if params.l1 >= 1 else np.zeros(n)
-        self.xi2 = self.gamma[1 + params.l1] if params.l2 >= 1 else np.zeros(n)
-        states, increments = rows[lay.STATES], rows[lay.INCREMENTS]
-        self._states, self._increments = states, increments
-        self._states_and_increments = rows[lay.STATES_AND_INCREMENTS]
+        g0 = lay.GAMMA.start
+        xi1_row = g0 + 1 if params.l1 >= 1 else lay.XI1
+        xi2_row = g0 + 1 + params.l1 if params.l2 >= 1 else lay.XI2
+        self.xi1 = rows[xi1_row]
+        self.xi2 = rows[xi2_row]
+        states = rows[lay.STATES]
         self._phi = states[:m]  # φ̂, term-major (m, dof)
         self.phi_hat = self._phi.T
         self.psi_hat = states[m]
         self.xi1_offset = states[m + 1]
         self._adaptive = states[: m + 1]  # φ̂ and ψ̂ (cleared on reset)
-        self._n_adaptive = m + 1  # increment rows of φ̂ and ψ̂ (the anti-windup drops them)
-        self._z_gamma = increments[:m]  # z γ, scaled by Δt ρφ in step 6
-        self._abs_z = increments[m]  # |z|, scaled by Δt ρψ in step 6
-        self._mu_e_dt = increments[m + 1]
-        # [1 − Δt σφ (m rows); 1 − Δt σψ; 1 (∫e: no leakage); Δt ρφ (m rows); Δt ρψ; 1 (Δt μ e
-        # is scaled when computed)]
-        ones = np.ones((1, n))
-        self._update_factor = np.vstack(
-            [
-                np.tile(1.0 - dt_s * self._sigma_phi, (m, 1)),
-                (1.0 - dt_s * self._sigma_psi)[None, :],
-                ones,
-                np.tile(dt_s * self._rho_phi, (m, 1)),
-                (dt_s * self._rho_psi)[None, :],
-                ones,
-            ]
+        self.e = rows[lay.E]
+        self.e_dot = rows[lay.E_DOT]
+        self.tau_hat = rows[lay.TAU_HAT]
+        s0 = lay.STATES.start
+        # offsets into _flat of row 0 of each signal (+ joint index): see compute()
+        self._at = (
+            lay.REFERENCE.start * n,
+            lay.TAU * n,
+            lay.Z * n,
+            (g0 + 1) * n,  # γ's rows after the constant 1
+            s0 * n,  # φ̂
+            (s0 + m) * n,  # ψ̂
+            (s0 + m + 1) * n,  # μ∫e − e0
+            lay.DELTA.start * n,
+            lay.E * n,
+            lay.E_DOT * n,
+            lay.TAU_HAT * n,
+            xi1_row * n,
+            xi2_row * n,
         )
-        # other outputs and scratch
-        self.e = np.zeros(n)
-        self.e_dot = np.zeros(n)
-        self.tau_hat = np.zeros(n)
-        self._xi1_pow = np.zeros(n)  # |ξ1|_ε^(p−1): sig^p(ξ1) = ξ1 · this (steps 3 and 5)
-        self._v = np.zeros(n)
-        self._scratch = np.zeros(n)
-        self._gamma_phi = np.zeros((m, n))
-        self._z_rows = np.zeros((m, n))  # z in every row: γ z without a broadcasting multiply
+        self._limited = [False] * n
+        self._t_last = 0.0
+        self._gains(params, dt_s)
 
     def _gains(self, params: RabicParams, dt_s: float) -> None:
-        """The gains as arrays, and the constants derived from them."""
-        f = np.float64
-        n = params.dof
-        self._k1 = np.asarray(params.k1, dtype=f)
-        self._k2 = np.asarray(params.k2, dtype=f)
-        self._mu = np.asarray(params.mu, dtype=f)
-        self._mu_dt = self._mu * dt_s
-        self._rho_phi = np.asarray(params.rho_phi, dtype=f)
-        self._rho_psi = np.asarray(params.rho_psi, dtype=f)
-        self._sigma_phi = np.asarray(params.sigma_phi, dtype=f)
-        self._sigma_psi = np.asarray(params.sigma_psi, dtype=f)
-        self._D_hat = np.asarray(params.D_hat, dtype=f)
-        self._unit_D = bool(np.all(self._D_hat == 1.0))  # D̂ = I: D̂ v is v itself
+        """The gains per joint as Python floats, and the flags that pick compute()'s branches."""
         self._p = 2.0 * params.l - 1.0  # the exponent 2l − 1 of the signed powers
         self._p_minus_1 = self._p - 1.0
-        self._k1p = self._k1 * self._p
-        self._eps = np.full(n, params.eps)  # an array: np.maximum is slower with a scalar
-        self._phi_bound = params.phi_bound
-        self._bounded = params.phi_bound != np.inf
+        self._eps = float(params.eps)
+        self._phi_bound = float(params.phi_bound)
+        self._bounded = params.phi_bound != math.inf
         self._tanh = params.sign_mode == "tanh"
         self._inv_bl = 1.0 / params.boundary_layer
         self._anti_windup = params.anti_windup != "none"
         self._conditional = params.anti_windup == "conditional"
         self._l1, self._l2 = params.l1, params.l2
-        self._higher_powers = params.l1 > 1 or params.l2 > 1  # γ rows beyond ξ1, ξ2
+        self._first_order = params.l1 == 1 and params.l2 == 1  # γ = [1, ξ1, ξ2]: no loops
+        coefficients = self.reference.joint_coefficients()
+        self._unit_Mr = all(c[2] == 1.0 for c in coefficients)  # Mr = I: τext/Mr is τext itself
+        self._any_tau_d = any(c[3] != 0.0 for c in coefficients)
+        self._unit_D = all(d == 1.0 for d in params.D_hat)  # D̂ = I: D̂ v is v itself
+        self._coefficients = coefficients
+        self._joints = self._joint_table(dt_s)
+        self._tables = {1: self._joints}  # by periods per tick (MAX_PERIODS_PER_TICK)
+
+    def _joint_table(self, dt_s: float) -> list[tuple[float, ...]]:
+        """Per joint, for ticks of ``dt_s``: k1, k2, μ, k1 (2l − 1), Δt μ, 1 − Δt σφ, Δt ρφ,
+        1 − Δt σψ, Δt ρψ, D̂, −Kr/Mr, −Br/Mr, 1/Mr, τd/Mr, τmax, rate·Δt (the limiter's step:
+        always one period, the robot's own rule)."""
+        params, p = self.params, self._p
+        return [
+            (k1, k2, mu, k1 * p, mu * dt_s, 1.0 - dt_s * sp, dt_s * rp, 1.0 - dt_s * ss, dt_s * rs, *rest)
+            for k1, k2, mu, sp, rp, ss, rs, *rest in zip(
+                params.k1,
+                params.k2,
+                params.mu,
+                params.sigma_phi,
+                params.rho_phi,
+                params.sigma_psi,
+                params.rho_psi,
+                params.D_hat,
+                *zip(*self._coefficients, strict=True),
+                *zip(*self.limiter.joint_limits(), strict=True),
+                strict=True,
+            )
+        ]
 
     @property
     def params_name(self) -> str:
@@ -221,121 +256,175 @@ class RabicController:
         self.xi1_offset[:] = q_rad - traj.q - self.reference.delta
         self._adaptive[:] = 0.0
         self.limiter.reset(tau_prev_Nm)  # self.tau is its last_Nm
+        self._t_last = t_s
 
     def compute(
         self, t_s: float, q_rad: FloatArray, dq_rad_per_s: FloatArray, tau_ext_Nm: FloatArray
     ) -> FloatArray:
-        """One control tick at time ``t_s``; returns the torque command (owned buffer)."""
-        self._traj.evaluate(t_s)
-        self.reference.update(self._traj.out, tau_ext_Nm)  # step 1
-        self._errors(q_rad, dq_rad_per_s)  # step 2
-        self._backstepping_variable()  # step 3
-        self._taylor_estimate()  # step 4
-        tau = self._control_law()  # step 5
-        self._adapt()  # step 6
-        self.reference.advance(self.dt_s)  # step 7
-        return tau
+        """One control tick at time ``t_s``; returns the torque command (owned buffer).
 
-    def _errors(self, q_rad: FloatArray, dq_rad_per_s: FloatArray) -> None:
-        """Step 2 (Sec. 2): e = θr − θ, ė = θ̇r − θ̇, ξ2 = ė + μ e, ξ1 = e + (μ∫e − e0)."""
-        ref, e = self.reference, self.e
-        np.subtract(ref.theta_r, q_rad, out=e)
-        np.subtract(ref.theta_r_dot, dq_rad_per_s, out=self.e_dot)
-        np.multiply(self._mu, e, out=self.xi2)
-        self.xi2 += self.e_dot
-        np.add(e, self.xi1_offset, out=self.xi1)
-
-    def _backstepping_variable(self) -> None:
-        """Step 3: z = ξ2 + k1 sig^p(ξ1) with sig^p(ξ1) = ξ1 |ξ1|_ε^(p−1), p = 2l − 1."""
-        xi1, z, pw = self.xi1, self.z, self._xi1_pow
-        np.abs(xi1, out=pw)
-        np.maximum(pw, self._eps, out=pw)
-        pw **= self._p_minus_1
-        np.multiply(xi1, pw, out=z)
-        z *= self._k1
-        z += self.xi2
-
-    def _taylor_estimate(self) -> None:
-        """Step 4, Eqs. 7-8: γ = [1, ξ1..ξ1^l1, ξ2..ξ2^l2] (with ξ20 = 0), τ̂ = γ·φ̂."""
-        g = self.gamma
-        if self._higher_powers:
-            for k in range(2, self._l1 + 1):
-                np.multiply(g[k - 1], self.xi1, out=g[k])
-            for k in range(2, self._l2 + 1):
-                row = self._l1 + k
-                np.multiply(g[row - 1], self.xi2, out=g[row])
-        np.multiply(g, self._phi, out=self._gamma_phi)
-        np.add.reduce(self._gamma_phi, axis=0, out=self.tau_hat)
-
-    def _control_law(self) -> FloatArray:
-        """Step 5, Eq. 6: v = ξ1 + k1 p |ξ1|_ε^(p−1) ξ2 + k2 sig^p(z) + τ̂ + ψ̂ sign(z),
-        τ = limit(D̂ v) (into :attr:`tau`, the limiter's last output).
-
-        ``p − 1 = 2(l − 1)``: the first power is the corrected ``|ξ1|^(2(l−1))``.
+        Steps 1-7 of the module's table for each joint: every value is a Python float read
+        from and written to :attr:`_flat`, the rows' memory. A tick ``k`` >= 2 periods after
+        the last one integrates over ``k`` periods (at most :data:`MAX_PERIODS_PER_TICK`).
         """
-        z, v, s = self.z, self._v, self._scratch
-        np.multiply(self._k1p, self._xi1_pow, out=v)
-        v *= self.xi2
-        v += self.xi1
-        v += self.tau_hat
-        # k2 sig^p(z) = k2 z |z|_ε^(p−1); |z| is kept for ψ̂'s update (step 6)
-        np.abs(z, out=self._abs_z)
-        np.maximum(self._abs_z, self._eps, out=s)
-        s **= self._p_minus_1
-        s *= z
-        s *= self._k2
-        v += s
-        if self._tanh:  # the boundary-layer option: tanh(z / ϵ) for sign(z)
-            np.multiply(z, self._inv_bl, out=s)
-            np.tanh(s, out=s)
-        else:
-            np.sign(z, out=s)
-        s *= self.psi_hat
-        v += s
-        if not self._unit_D:
-            v *= self._D_hat
-        return self.limiter.limit(v)
-
-    def _adapt(self) -> None:
-        """Step 6, Eqs. 9-10 (explicit Euler with leakage) and the integrator ∫e, in one
-        update of the rows [φ̂; ψ̂; μ∫e − e0]::
-
-            states ← [1 − Δt σφ; 1 − Δt σψ; 1] states + [Δt ρφ; Δt ρψ; 1] [z γ; |z|; Δt μ e]
-
-        On joints the limiter clipped this tick (anti-windup, see
-        :attr:`~controller_service.params.RabicParams.anti_windup`): ``"conditional"`` drops
-        the increments of φ̂ and ψ̂ where ``(v − τ) z > 0`` and that of ∫e where
-        ``(v − τ) e > 0`` (v: the unclipped command, τ: the limited one), so an estimate
-        stops where its growth would push the command further past the limit and leakage
-        alone acts; ``"integrator"`` drops ∫e's increment on every clipped joint. ψ̂ stays
-        >= 0 by construction (0 < 1 − Δt σψ < 1 and |z| >= 0): no clamp needed. With a
-        finite ``phi_bound``, φ̂ is clamped elementwise to ±bound.
-        """
-        z_rows = self._z_rows
-        z_rows[...] = self.z
-        np.multiply(self.gamma, z_rows, out=self._z_gamma)
-        mu_e_dt = self._mu_e_dt
-        np.multiply(self._mu_dt, self.e, out=mu_e_dt)
-        if self._anti_windup and self.limiter.any_limited:  # rare: only while clipping
-            clipped = self.limiter.limited
-            if self._conditional:
-                # a few joints, one or two clipped: a Python loop is several times cheaper
-                # than boolean-mask numpy calls here
-                v, tau, z, e = self._v.tolist(), self.tau.tolist(), self.z.tolist(), self.e.tolist()
-                inc, na = self._increments, self._n_adaptive
-                for i, c in enumerate(clipped.tolist()):
-                    if c:
-                        past = v[i] - tau[i]  # > 0: clipped from above (the law asked for more)
-                        if past * z[i] > 0.0:
-                            inc[:na, i] = 0.0
-                        if past * e[i] > 0.0:
-                            mu_e_dt[i] = 0.0
+        self._traj.evaluate(t_s)  # θd, θ̇d, θ̈d into the rows
+        dt, joints = self.dt_s, self._joints
+        elapsed = t_s - self._t_last
+        self._t_last = t_s
+        if elapsed > 1.5 * dt:
+            dt, joints = self._catch_up(elapsed)
+        f = self._flat
+        n = self.dof
+        q, dq, tau_ext = q_rad.tolist(), dq_rad_per_s.tolist(), tau_ext_Nm.tolist()
+        a_ref, a_tau, a_z, a_gam, a_phi, a_psi, a_off, a_delta, a_e, a_edot, a_that, a_xi1, a_xi2 = self._at
+        eps, pm1 = self._eps, self._p_minus_1
+        unit_mr, any_tau_d, unit_d = self._unit_Mr, self._any_tau_d, self._unit_D
+        first_order, tanh, inv_bl = self._first_order, self._tanh, self._inv_bl
+        anti_windup, conditional, bounded = self._anti_windup, self._conditional, self._bounded
+        m = self._l1 + self._l2  # γ's terms after the constant 1
+        limited = self._limited
+        any_limited = False
+        for i, (
+            k1,
+            k2,
+            mu,
+            k1p,
+            mu_dt,
+            f_phi,
+            r_phi,
+            f_psi,
+            r_psi,
+            d_hat,
+            nk,
+            nb,
+            inv_m,
+            td,
+            tmax,
+            step,
+        ) in enumerate(joints):
+            # step 1, Eq. 4: δ̈ = −Kr/Mr δ − Br/Mr δ̇ − τext/Mr + τd/Mr; θr = θd + δ
+            d, dd = f[a_delta + i], f[a_delta + n + i]
+            ddd = nk * d + nb * dd
+            ddd = ddd - tau_ext[i] if unit_mr else ddd - tau_ext[i] * inv_m
+            if any_tau_d:
+                ddd += td
+            th_r, th_r_dot = f[i] + d, f[n + i] + dd
+            f[a_ref + i], f[a_ref + n + i], f[a_ref + 2 * n + i] = th_r, th_r_dot, f[2 * n + i] + ddd
+            f[a_delta + 2 * n + i] = ddd
+            # step 2: e = θr − θ, ξ2 = ė + μ e, ξ1 = e + (μ∫e − e0)
+            e = th_r - q[i]
+            e_dot = th_r_dot - dq[i]
+            xi2 = mu * e + e_dot
+            xi1 = e + f[a_off + i]
+            # step 3: z = ξ2 + k1 sig^p(ξ1), sig^p(x) = x |x|_ε^(p−1)
+            ab = xi1 if xi1 >= 0.0 else -xi1
+            pw = (ab if ab > eps else eps) ** pm1
+            z = xi1 * pw * k1 + xi2
+            # step 4, Eqs. 7-8: γ = [1, ξ1..ξ1^l1, ξ2..ξ2^l2], τ̂ = γ·φ̂
+            gam: Sequence[float]
+            if first_order:
+                gam = (xi1, xi2)
+                phi0, phi1, phi2 = f[a_phi + i], f[a_phi + n + i], f[a_phi + 2 * n + i]
+                tau_hat = phi0 + xi1 * phi1 + xi2 * phi2
             else:
-                mu_e_dt[clipped] = 0.0
-        self._states_and_increments *= self._update_factor
-        self._states += self._increments
-        if self._bounded:
-            np.clip(self._phi, -self._phi_bound, self._phi_bound, out=self._phi)
+                gam = self._powers(xi1, xi2)
+                tau_hat = f[a_phi + i]
+                for k in range(m):
+                    tau_hat += gam[k] * f[a_phi + (k + 1) * n + i]
+                    f[a_gam + k * n + i] = gam[k]
+            # step 5, Eq. 6: v = ξ1 + k1 p |ξ1|_ε^(p−1) ξ2 + k2 sig^p(z) + τ̂ + ψ̂ sign(z)
+            v = k1p * pw * xi2 + xi1 + tau_hat
+            abs_z = z if z >= 0.0 else -z
+            v += (abs_z if abs_z > eps else eps) ** pm1 * z * k2
+            psi = f[a_psi + i]
+            if tanh:  # the boundary-layer option: tanh(z / ϵ) for sign(z)
+                v += math.tanh(z * inv_bl) * psi
+            elif z > 0.0:
+                v += psi
+            elif z < 0.0:
+                v -= psi
+            if not unit_d:
+                v *= d_hat
+            # τ = limit(D̂ v): ±τmax and rate·Δt around the last output (the limiter's rule)
+            last = f[a_tau + i]
+            lo, hi = last - step, last + step
+            tau = v if v > lo else lo
+            if tau < -tmax:
+                tau = -tmax
+            if tau > hi:
+                tau = hi
+            if tau > tmax:
+                tau = tmax
+            f[a_tau + i] = tau
+            clipped = tau != v
+            limited[i] = clipped
+            # step 6, Eqs. 9-10: φ̂ += Δt (ρφ z γ − σφ φ̂), ψ̂ += Δt (ρψ |z| − σψ ψ̂), ∫e += Δt e;
+            # on a clipped joint (anti-windup) the increments that would push further past
+            # the limit are dropped, leakage still acting (see _adapt_clipped)
+            adapt = integrate = True
+            if clipped:
+                any_limited = True
+                if anti_windup:
+                    past = v - tau  # > 0: clipped from above (the law asked for more)
+                    adapt = not conditional or past * z <= 0.0
+                    integrate = conditional and past * e <= 0.0
+            if first_order:
+                if adapt:
+                    phi0 = phi0 * f_phi + z * r_phi
+                    phi1 = phi1 * f_phi + xi1 * z * r_phi
+                    phi2 = phi2 * f_phi + xi2 * z * r_phi
+                else:
+                    phi0, phi1, phi2 = phi0 * f_phi, phi1 * f_phi, phi2 * f_phi
+                if bounded:
+                    phi0, phi1, phi2 = self._clamp(phi0), self._clamp(phi1), self._clamp(phi2)
+                f[a_phi + i], f[a_phi + n + i], f[a_phi + 2 * n + i] = phi0, phi1, phi2
+            else:
+                self._adapt_terms(i, gam, z if adapt else 0.0, f_phi, r_phi)
+            f[a_psi + i] = psi * f_psi + abs_z * r_psi if adapt else psi * f_psi
+            if integrate:
+                f[a_off + i] += mu_dt * e
+            # step 7, Eq. 4: semi-implicit Euler, δ̇ first, then δ with the new δ̇
+            dd += dt * ddd
+            f[a_delta + i] = d + dt * dd
+            f[a_delta + n + i] = dd
+            f[a_e + i], f[a_edot + i], f[a_xi1 + i], f[a_xi2 + i] = e, e_dot, xi1, xi2
+            f[a_z + i], f[a_that + i] = z, tau_hat
+        self.limiter.record_limited(limited, any_limited)
+        return self.tau
+
+    def _catch_up(self, elapsed_s: float) -> tuple[float, list[tuple[float, ...]]]:
+        """The tick's Δt and joint table when ``elapsed_s`` spans several periods."""
+        k = min(round(elapsed_s / self.dt_s), MAX_PERIODS_PER_TICK)
+        table = self._tables.get(k)
+        if table is None:
+            table = self._tables[k] = self._joint_table(k * self.dt_s)
+        return k * self.dt_s, table
+
+    def _powers(self, xi1: float, xi2: float) -> list[float]:
+        """γ after its constant 1: ξ1, ξ1², …, ξ1^l1, ξ2, …, ξ2^l2 (each power the previous
+        one times the base)."""
+        out: list[float] = []
+        for base, order in ((xi1, self._l1), (xi2, self._l2)):
+            g = base
+            for k in range(order):
+                if k:
+                    g *= base
+                out.append(g)
+        return out
+
+    def _adapt_terms(self, i: int, gam: Sequence[float], z: float, f_phi: float, r_phi: float) -> None:
+        """Eq. 9 on joint ``i`` for any Taylor order: φ̂_k ← (1 − Δt σφ) φ̂_k + Δt ρφ z γ_k
+        (``z`` = 0: leakage only, the anti-windup's hold), clamped to ±``phi_bound``."""
+        f, n = self._flat, self.dof
+        at = self._at[4] + i
+        for k, g in enumerate((1.0, *gam)):
+            x = f[at + k * n] * f_phi + g * z * r_phi
+            f[at + k * n] = self._clamp(x) if self._bounded else x
+
+    def _clamp(self, x: float) -> float:
+        """``x`` within ±``phi_bound``."""
+        b = self._phi_bound
+        return b if x > b else (-b if x < -b else x)
 
     def lyapunov(self, phi_true: FloatArray | None = None, psi_true: FloatArray | None = None) -> FloatArray:
         """V_i of Eq. 11 per joint at the last tick, for true φ (dof, n_terms) and ψ (dof,)."""

@@ -94,6 +94,19 @@ class TorqueLimiter:
         """Whether any joint has a finite rate limit."""
         return self._rate_limited
 
+    def joint_limits(self) -> list[tuple[float, float]]:
+        """Per joint, as Python floats: (τmax, rate·Δt), for an owner that limits joint by
+        joint itself (lo, hi = max(last − rate·Δt, −τmax), min(last + rate·Δt, τmax), as
+        :meth:`limit`), writing :attr:`last_Nm` and then calling :meth:`record_limited`."""
+        return list(zip(self.tau_max_Nm.tolist(), self._step_max.tolist(), strict=True))
+
+    def record_limited(self, limited: list[bool], any_limited: bool) -> None:
+        """Record which joints an owner's own limiting changed (see :meth:`joint_limits`);
+        free on the usual tick, where neither this one nor the last clipped a joint."""
+        if any_limited or self.any_limited:
+            self.limited[:] = limited
+            self.any_limited = any_limited
+
     def reset(self, tau_prev_Nm: FloatArray | None = None) -> None:
         """Start from the torque applied now (clipped to ±τmax; default zero)."""
         if tau_prev_Nm is None:

@@ -191,3 +191,37 @@ def test_old_boolean_anti_windup_is_read() -> None:
     assert one_dof_params(1.0, 1.0, anti_windup=False).anti_windup == "none"
     with pytest.raises(ValueError, match="anti_windup"):
         one_dof_params(1.0, 1.0, anti_windup="clamp")
+
+
+@pytest.mark.parametrize(("gap", "periods"), [(3, 3), (50, 10)])
+def test_a_tick_after_skipped_periods_integrates_over_them(gap: int, periods: int) -> None:
+    """A state ``gap`` periods after the last (the robot skipped ticks, or the node answered
+    only the newest queued state) advances the reference model, ∫e and the estimates over
+    those periods (capped at MAX_PERIODS_PER_TICK), as one tick of a controller whose period
+    is that long does: the integrators keep to the robot's clock."""
+    p = load_shipped("paper_fr3_rabic")
+    assert isinstance(p, RabicParams)
+    p = dataclasses.replace(p, limits=LimitParams(dof=7, tau_max_Nm=(500.0,) * 7))  # no clipping
+    traj = paper_fr3_trajectory()
+    skipping = RabicController(p, traj, DT)
+    long_period = RabicController(p, traj, periods * DT)
+    ev = traj.evaluator()
+    rng = np.random.default_rng(3)
+    ev.evaluate(0.0)
+    skipping.reset(0.0, ev.q + 0.01, ev.dq)
+    for k in range(200):  # a contact: every integrator moving
+        ev.evaluate(k * DT)
+        skipping.compute(k * DT, ev.q + 0.02 * math.sin(k * DT), ev.dq, rng.normal(0.0, 2.0, 7))
+    t = (199 + gap) * DT
+    long_period._rows[...] = skipping._rows  # the same state, its last tick one long period ago
+    long_period._t_last = t - periods * DT
+    ev.evaluate(t)
+    args = (t, ev.q + 0.03, ev.dq + 0.1, np.full(7, 1.5))
+    np.testing.assert_allclose(skipping.compute(*args), long_period.compute(*args), rtol=1e-12, atol=1e-12)
+    for name in ("phi_hat", "psi_hat", "xi1_offset", "theta_r", "z"):
+        np.testing.assert_allclose(getattr(skipping, name), getattr(long_period, name), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(skipping.reference.state, long_period.reference.state, rtol=1e-12, atol=1e-14)
+    # and the next tick, one period on, is an ordinary one again
+    before = skipping.xi1_offset.copy()
+    skipping.compute(t + DT, *args[1:])
+    np.testing.assert_allclose(skipping.xi1_offset - before, DT * np.asarray(p.mu) * skipping.e, rtol=1e-9)
