@@ -54,12 +54,15 @@ log = logging.getLogger("rabic.controller")
 _SAFE_STOP = (MODE_REFLEX, MODE_ESTOP)
 _NO_FLOOR = 1 << 62
 
-BACK_TO_BACK_NS = 300_000
-"""A state whose callback begins within this of the previous callback's end was queued
-behind it [ns]: a queued sample is handed over at once, even on a slowed machine. What
-makes a skip safe is the age test (:meth:`ControllerNode._superseded`); this one only keeps
-the controller from skipping a state it waited for, whatever its clock says. Any value
-under one period keeps lock-step safe."""
+BACK_TO_BACK_PERIODS = 0.8
+"""A state whose callback begins within this many periods of the previous callback's end
+counts as queued behind it. What makes a skip safe is the age test
+(:meth:`ControllerNode._superseded`): a state over a period old can only be answered stale
+at a paced robot, whose window for it closed a period after it was sent; this test only
+keeps the controller from skipping a state that a lock-step robot waits for, and any value
+under one period does that (such a state was sent after our last command, so it is less than
+this old). 0.8 rather than the first 0.3: in soak q's first trip a slowed machine handed the
+controller three queued states 6 ms old each 0.5-0.6 ms apart, and it answered all three."""
 
 StateHook = Callable[[StateMsg, Controller], None]
 
@@ -338,9 +341,9 @@ class ControllerNode:
         it, a controller slowed for ~40 ms (soak o) answered 38 queued states in order, each
         2-7 ms late, and the robot tripped its 20-miss reflex.
 
-        A state counts as queued when its callback began within :data:`BACK_TO_BACK_NS` of
-        the previous one's end (a state that the callback waited for is the newest there
-        is: never skipped). Its age is ``now − t_send`` minus the lowest such lag seen (the
+        A state counts as queued when its callback began within :data:`BACK_TO_BACK_PERIODS`
+        of the previous one's end (one that came later than that is the newest there is:
+        never skipped). Its age is ``now − t_send`` minus the lowest such lag seen (the
         transport's floor, which also absorbs the offset of a robot clock on another host;
         it follows a clock that drifts up with a ~1000-state time constant): over one
         period, the robot's window for it has closed. Lock-step skips nothing: its robot
@@ -357,7 +360,7 @@ class ControllerNode:
             not self.cfg.skip_superseded
             or self._first
             or self.stale
-            or now_ns - self._step_end_ns > BACK_TO_BACK_NS
+            or now_ns - self._step_end_ns > BACK_TO_BACK_PERIODS * self._period_ns
             or lag - floor <= self._period_ns
             or msg.seq <= self._last_seq
         ):

@@ -271,7 +271,7 @@ class StateDecoder:
     accepts what the generic decoder accepts.
     """
 
-    __slots__ = ("_fixed", "_modes", "_n", "_size", "_struct", "dof", "robot_id")
+    __slots__ = ("_fixed", "_floats", "_modes", "_n", "_size", "_struct", "dof", "robot_id")
 
     def __init__(self, robot_id: str, dof: int) -> None:
         """Learn the layout of ``StateEncoder(robot_id, dof)``.
@@ -290,6 +290,12 @@ class StateDecoder:
         codes = {"seq": "Q", "t_send_ns": "Q", "tick": "Q", "reflex": "B", "torque_limited": "B"}
         codes |= {"time_s": "d", "contact_force_N": "d", "success_rate": "d"}
         self._struct, self._fixed = _layout_reader(template, off, sizes, codes)
+        # the arrays' values as Python floats, for their checks (little-endian float64)
+        fmt, at = ["<"], 0
+        for key in sorted(STATE_ARRAYS, key=lambda k: off[k]):
+            fmt.append(f"{off[key] - at}x{sizes[key] // 8}d")
+            at = off[key] + sizes[key]
+        self._floats = struct.Struct("".join(fmt))
         self._size = len(template)
         self._n = dof
         self._modes = {tail: mode for mode, tail in enc._tails.items()}  # "mode": the map's last entry
@@ -319,10 +325,16 @@ class StateDecoder:
             and limited in _BOOL_BYTES
         ):
             return decode_state(data, self._n)
-        values = np.frombuffer(b"".join(v[9:21:2]), dtype=F64)
         n = self._n
-        if not (np.abs(values) <= _state_bounds(n)).all():  # NaN, inf or an absurd torque
+        # NaN, inf or an absurd torque: to the generic decoder, which says which. In floats:
+        # a NaN or inf makes the sum non-finite (as does an overflow of finite values: the
+        # generic decoder then accepts them), and with all finite, max and min bound |τ|
+        floats = self._floats.unpack_from(data)
+        total = sum(floats)
+        taus = floats[2 * n : 5 * n]
+        if total - total != 0.0 or max(taus) > TAU_SANITY_NM or min(taus) < -TAU_SANITY_NM:
             return decode_state(data, n)
+        values = np.frombuffer(b"".join(v[9:21:2]), dtype=F64)
         state = _state_of(values, n, tick, time_s, force, mode, reflex == 0xC3, limited == 0xC3, rate)
         return StateMsg(robot_id=self.robot_id, seq=seq, t_send_ns=t_send_ns, state=state)
 
@@ -415,7 +427,7 @@ class CommandDecoder:
     any other payload goes to :func:`decode_command` itself (the same message, or the same
     error)."""
 
-    __slots__ = ("_fixed", "_n", "_size", "_struct", "controller_id", "dof")
+    __slots__ = ("_fixed", "_floats", "_n", "_size", "_struct", "controller_id", "dof")
 
     def __init__(self, controller_id: str, dof: int) -> None:
         """Learn the layout of ``CommandEncoder(controller_id, dof)``.
@@ -432,6 +444,7 @@ class CommandDecoder:
         sizes = {"seq": 8, "t_send_ns": 8, "state_seq": 8, "tau_Nm": 8 * dof}
         codes = {"seq": "Q", "t_send_ns": "Q", "state_seq": "Q"}  # tau_Nm: raw bytes
         self._struct, self._fixed = _layout_reader(template, off, sizes, codes)
+        self._floats = struct.Struct(f"<{off['tau_Nm']}x{dof}d")  # τ as Python floats, for its check
         self._size = len(template)
         self._n = dof
 
@@ -447,9 +460,11 @@ class CommandDecoder:
         v = self._struct.unpack_from(data)
         if v[::2] != self._fixed:
             return decode_command(data, self._n)
-        tau = np.frombuffer(v[7], dtype=F64)
-        if not (np.abs(tau) <= TAU_SANITY_NM).all():  # NaN, inf or an absurd torque
+        floats = self._floats.unpack_from(data)  # NaN, inf or an absurd torque: as StateDecoder
+        total = sum(floats)
+        if total - total != 0.0 or max(floats) > TAU_SANITY_NM or min(floats) < -TAU_SANITY_NM:
             return decode_command(data, self._n)
+        tau = np.frombuffer(v[7], dtype=F64)
         return CommandMsg(
             controller_id=self.controller_id, seq=v[1], t_send_ns=v[3], state_seq=v[5], tau_Nm=tau
         )

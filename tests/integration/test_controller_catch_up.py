@@ -73,7 +73,7 @@ def _feed(n: ControllerNode, commands: Collector, monkeypatch: pytest.MonkeyPatc
     """Three states in time, then a backlog (ages 5, 4, 3, 2 ms, then 0.2 ms) back to back,
     then, after a pause, one 3 ms old; returns the states answered."""
     # "back to back" generous for a loaded CI machine; the pause below is well over it
-    monkeypatch.setattr(node_mod, "BACK_TO_BACK_NS", 30 * MS)
+    monkeypatch.setattr(node_mod, "BACK_TO_BACK_PERIODS", 30.0)  # 30 ms
     for seq in range(3):
         if seq:
             time.sleep(0.1)  # the stimulus: states a period apart or more, never queued

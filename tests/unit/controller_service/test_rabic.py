@@ -219,7 +219,8 @@ def test_a_tick_after_skipped_periods_integrates_over_them(gap: int, periods: in
     args = (t, ev.q + 0.03, ev.dq + 0.1, np.full(7, 1.5))
     np.testing.assert_allclose(skipping.compute(*args), long_period.compute(*args), rtol=1e-12, atol=1e-12)
     for name in ("phi_hat", "psi_hat", "xi1_offset", "theta_r", "z"):
-        np.testing.assert_allclose(getattr(skipping, name), getattr(long_period, name), rtol=1e-12, atol=1e-14)
+        got, want = getattr(skipping, name), getattr(long_period, name)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14, err_msg=name)
     np.testing.assert_allclose(skipping.reference.state, long_period.reference.state, rtol=1e-12, atol=1e-14)
     # and the next tick, one period on, is an ordinary one again
     before = skipping.xi1_offset.copy()
