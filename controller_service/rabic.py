@@ -359,8 +359,9 @@ class RabicController:
             clipped = tau != v
             limited[i] = clipped
             # step 6, Eqs. 9-10: φ̂ += Δt (ρφ z γ − σφ φ̂), ψ̂ += Δt (ρψ |z| − σψ ψ̂), ∫e += Δt e;
-            # on a clipped joint (anti-windup) the increments that would push further past
-            # the limit are dropped, leakage still acting (see _adapt_clipped)
+            # on a clipped joint, by ``anti_windup``: "conditional" drops the increments of φ̂
+            # and ψ̂ where (v − τ) z > 0 and that of ∫e where (v − τ) e > 0 (they would push the
+            # command further past the limit; leakage still acts), "integrator" drops ∫e's
             adapt = integrate = True
             if clipped:
                 any_limited = True
