@@ -9,33 +9,62 @@ import numpy as np
 
 from controller_service.impedance import ReferenceModel
 from controller_service.limits import limiter_for
-from controller_service.params import ImpedanceParams, LimitParams
-from controller_service.trajectories import paper_fr3_trajectory, paper_wmm_trajectory
+from controller_service.params import ImpedanceParams, LimitParams, RabicParams
+from controller_service.rabic import RabicController
+from controller_service.trajectories import SineTrajectory, paper_fr3_trajectory, paper_wmm_trajectory
 
 DT = 1e-3
 
 
-def test_reference_equals_desired_without_contact() -> None:
-    model = ReferenceModel(
-        ImpedanceParams(dof=2, Mr=(1.0, 1.0), Br=(20.0, 6.0), Kr=(1.0, 10.0), tau_d=(0.0, 0.0))
+def _rabic(imp: ImpedanceParams, traj: SineTrajectory) -> RabicController:
+    """RABIC with impedance ``imp``, no torque limit to speak of, generic gains (the
+    reference model of Eq. 4 does not depend on them)."""
+    n = imp.dof
+    params = RabicParams(
+        name="parts",
+        dof=n,
+        impedance=imp,
+        limits=LimitParams(dof=n, tau_max_Nm=(500.0,) * n),
+        k1=(5.0,) * n,
+        k2=(5.0,) * n,
+        mu=(5.0,) * n,
+        rho_phi=(1.0,) * n,
+        rho_psi=(0.1,) * n,
+        sigma_phi=(0.005,) * n,
+        sigma_psi=(0.005,) * n,
+        D_hat=(1.0,) * n,
     )
-    model.reset()
-    traj = np.array([[0.3, -1.0], [0.1, 0.2], [0.0, 0.5]])
-    for _ in range(1000):
-        model.update(traj, np.zeros(2))
-        model.advance(DT)
-    np.testing.assert_array_equal(model.ref, traj)
+    ctrl = RabicController(params, traj, DT)
+    ctrl.reset(0.0, np.zeros(n), np.zeros(n), align_reference=False)  # δ = δ̇ = 0
+    return ctrl
+
+
+def _held(n: int, offset: float = 0.0) -> SineTrajectory:
+    return SineTrajectory("held", (offset,) * n, (0.0,) * n, (0.0,) * n, (False,) * n)
+
+
+def _run_reference(ctrl: RabicController, tau_ext: np.ndarray, steps: int) -> None:
+    """Steps of the controller on a robot at rest at zero: δ follows Eq. 4 alone."""
+    q = np.zeros(ctrl.dof)
+    for k in range(steps):
+        ctrl.compute(k * DT, q, q, tau_ext)
+
+
+def test_reference_equals_desired_without_contact() -> None:
+    imp = ImpedanceParams(dof=2, Mr=(1.0, 1.0), Br=(20.0, 6.0), Kr=(1.0, 10.0), tau_d=(0.0, 0.0))
+    traj = SineTrajectory("sine", (0.3, -1.0), (0.2, 0.1), (1.0, 2.0), (False, False))
+    ctrl = _rabic(imp, traj)
+    _run_reference(ctrl, np.zeros(2), 1000)
+    np.testing.assert_array_equal(ctrl.theta_r, ctrl.theta_d)
+    np.testing.assert_array_equal(ctrl.reference.state, np.zeros((3, 2)))
 
 
 def test_reference_yields_to_external_torque() -> None:
     # steady state of Mr δ̈ + Br δ̇ + Kr δ = −τext:  δ = −τext / Kr (moves away from the obstacle)
-    model = ReferenceModel(ImpedanceParams(dof=1, Mr=(1.0,), Br=(6.0,), Kr=(10.0,), tau_d=(0.0,)))
-    model.reset()
-    traj = np.zeros((3, 1))
-    for _ in range(20000):
-        model.update(traj, np.array([2.0]))
-        model.advance(DT)
-    assert abs(model.delta[0] - (-0.2)) < 1e-4
+    ctrl = _rabic(ImpedanceParams(dof=1, Mr=(1.0,), Br=(6.0,), Kr=(10.0,), tau_d=(0.0,)), _held(1))
+    _run_reference(ctrl, np.array([2.0]), 20000)
+    assert abs(ctrl.reference.delta[0] - (-0.2)) < 1e-4
+    assert abs(ctrl.theta_r[0] - (-0.2)) < 1e-4  # θr = θd + δ, θd = 0
 
 
 def test_limiter_saturation_and_rate() -> None:
@@ -105,25 +134,22 @@ def test_scalar_trajectory_path_equals_the_vectorised_one() -> None:
 
 
 def test_evaluator_and_reference_write_into_given_buffers() -> None:
-    buf = np.full((6, 7), np.nan)
+    buf = np.full((9, 7), np.nan)
     ev = paper_fr3_trajectory().evaluator(out=buf[:3])
     ev.evaluate(1.0)
     assert np.shares_memory(ev.q, buf) and np.all(np.isfinite(buf[:3]))
-    model = ReferenceModel(
-        ImpedanceParams(dof=7, Mr=(1.0,) * 7, Br=(20.0,) * 7, Kr=(1.0,) * 7, tau_d=(0.0,) * 7), ref=buf[3:]
-    )
-    model.update(ev.out, np.zeros(7))
-    np.testing.assert_array_equal(buf[3:], buf[:3])  # δ = 0: θr = θd
+    imp = ImpedanceParams(dof=7, Mr=(2.0,) * 7, Br=(20.0,) * 7, Kr=(1.0,) * 7, tau_d=(0.5,) * 7)
+    model = ReferenceModel(imp, ref=buf[3:6], state=buf[6:])
+    assert model.theta_r.base is buf and model.delta.base is buf
+    np.testing.assert_array_equal(buf[3:], 0.0)  # both cleared
+    assert model.joint_coefficients() == [(-0.5, -10.0, 0.5, 0.25)] * 7  # −Kr/Mr, −Br/Mr, 1/Mr, τd/Mr
 
 
 def test_reference_with_non_unit_inertia_and_desired_torque() -> None:
     # steady state of Mr δ̈ + Br δ̇ + Kr δ = τd − τext:  δ = (τd − τext) / Kr
-    model = ReferenceModel(ImpedanceParams(dof=1, Mr=(2.0,), Br=(6.0,), Kr=(10.0,), tau_d=(1.0,)))
-    model.reset()
-    for _ in range(40000):
-        model.update(np.zeros((3, 1)), np.array([3.0]))
-        model.advance(DT)
-    assert abs(model.delta[0] - (1.0 - 3.0) / 10.0) < 1e-4
+    ctrl = _rabic(ImpedanceParams(dof=1, Mr=(2.0,), Br=(6.0,), Kr=(10.0,), tau_d=(1.0,)), _held(1))
+    _run_reference(ctrl, np.array([3.0]), 40000)
+    assert abs(ctrl.reference.delta[0] - (1.0 - 3.0) / 10.0) < 1e-4
 
 
 def test_limiter_limit_leaves_its_input_and_writes_last() -> None:
