@@ -326,17 +326,22 @@ class StateDecoder:
         ):
             return decode_state(data, self._n)
         n = self._n
-        # NaN, inf or an absurd torque: to the generic decoder, which says which. In floats:
-        # a NaN or inf makes the sum non-finite (as does an overflow of finite values: the
-        # generic decoder then accepts them), and with all finite, max and min bound |τ|
         floats = self._floats.unpack_from(data)
-        total = sum(floats)
-        taus = floats[2 * n : 5 * n]
-        if total - total != 0.0 or max(taus) > TAU_SANITY_NM or min(taus) < -TAU_SANITY_NM:
-            return decode_state(data, n)
+        if not _finite_with_sane_torques(floats, floats[2 * n : 5 * n]):
+            return decode_state(data, n)  # which says which value
         values = np.frombuffer(b"".join(v[9:21:2]), dtype=F64)
         state = _state_of(values, n, tick, time_s, force, mode, reflex == 0xC3, limited == 0xC3, rate)
         return StateMsg(robot_id=self.robot_id, seq=seq, t_send_ns=t_send_ns, state=state)
+
+
+def _finite_with_sane_torques(values: tuple[float, ...], torques: tuple[float, ...]) -> bool:
+    """Whether every value is finite and every torque within ±:data:`TAU_SANITY_NM`, in
+    Python floats (the fixed-layout decoders' check; after an idle gap several times cheaper
+    than numpy's on a few values): a NaN or inf makes the sum non-finite (so does an
+    overflow of finite values: False, and the generic decoder then accepts them), and with
+    every value finite, max and min bound the torques."""
+    total = sum(values)
+    return total - total == 0.0 and max(torques) <= TAU_SANITY_NM and min(torques) >= -TAU_SANITY_NM
 
 
 _BOOL_BYTES: Final = (0xC2, 0xC3)
@@ -460,10 +465,9 @@ class CommandDecoder:
         v = self._struct.unpack_from(data)
         if v[::2] != self._fixed:
             return decode_command(data, self._n)
-        floats = self._floats.unpack_from(data)  # NaN, inf or an absurd torque: as StateDecoder
-        total = sum(floats)
-        if total - total != 0.0 or max(floats) > TAU_SANITY_NM or min(floats) < -TAU_SANITY_NM:
-            return decode_command(data, self._n)
+        floats = self._floats.unpack_from(data)
+        if not _finite_with_sane_torques(floats, floats):
+            return decode_command(data, self._n)  # which says which value
         tau = np.frombuffer(v[7], dtype=F64)
         return CommandMsg(
             controller_id=self.controller_id, seq=v[1], t_send_ns=v[3], state_seq=v[5], tau_Nm=tau
