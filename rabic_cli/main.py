@@ -36,6 +36,7 @@ COMMANDS = (
     ),
     ("record", "rabic_cli.record_cmd", "record every message of a robot to an MCAP file"),
     ("replay", "rabic_cli.replay_cmd", "re-publish an MCAP recording at its pace (or faster)"),
+    ("inspect", "rabic_cli.inspect_cmd", "what happened in a recording, state by state (misses, trips)"),
     ("router", "rabic_cli.router_cmd", "a Zenoh router for multi-host set-ups"),
     ("bench", "rabic_cli.bench", "benchmarks that print figures"),
 )

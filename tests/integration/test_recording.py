@@ -22,6 +22,8 @@ import itertools
 import json
 import re
 import signal
+import subprocess
+import sys
 import time
 from collections import defaultdict
 from collections.abc import Callable
@@ -163,6 +165,29 @@ def _foxglove_view(path: Path) -> dict[str, tuple[str, str]]:
     return out
 
 
+def _check_inspect(path: Path, states: int, commands: int) -> None:
+    """`rabic inspect` (its own process, as a user runs it) on a real run: every state and
+    command paired, the robot's own count read, most states answered in time (generous: a
+    loaded CI machine misses some)."""
+    summary = path.with_suffix(".inspect.json")
+    proc = subprocess.run(
+        [sys.executable, "-m", "rabic_cli.main", "inspect", str(path), "--json", str(summary)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "reflex trips: 0" in proc.stdout, proc.stdout
+    s = json.loads(summary.read_text())["summary"]
+    awaited = s["in_time"] + s["late"] + s["unanswered"]
+    assert s["states"] == states and s["commands"] == commands and s["answered_more_than_once"] == 0
+    # every command answered a recorded state (the recorder was up before the controller)
+    assert s["in_time"] + s["late"] == commands, s
+    assert awaited >= 0.9 * states and s["in_time"] >= 0.9 * awaited, s
+    assert s["robot_reported"]["reported"] and s["robot_reported"]["cycles"] > 0
+    assert 0.0 < s["answer_us"]["p50"] < s["deadline_us"] and s["clock_warning"] == ""
+
+
 @pytest.mark.parametrize(
     "seconds", [pytest.param(10.0, id="10s"), pytest.param(60.0, id="60s", marks=pytest.mark.slow)]
 )
@@ -193,6 +218,7 @@ def test_recording_at_1khz_loses_nothing(
     for kind in KINDS:
         assert view[f"/rabic/fr3/{kind}"] == ("json", "jsonschema")
         assert view[f"/raw/rabic/fr3/{kind}"] == ("msgpack", "")
+    _check_inspect(out, len(state_seqs), len(cmd_seqs))
     print(
         f"\nrecorded {seconds:.0f} s: states {len(state_seqs)} (seq {state_seqs[0]}..{last_state}), "
         f"commands {len(cmd_seqs)} of {sent} sent (seq {cmd_seqs[0]}..), "
