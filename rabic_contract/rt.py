@@ -17,6 +17,7 @@ import logging
 import os
 import threading
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import TracebackType
 
 from rabic_contract.errors import ParameterError
@@ -180,6 +181,47 @@ def freeze_heap() -> None:
     gc.freeze()
 
 
+PREEMPT_FILE = Path("/sys/kernel/debug/sched/preempt")
+"""A ``PREEMPT_DYNAMIC`` kernel's current preemption model, the active one in parentheses
+(``none voluntary (full) lazy``); root can write another there. Needs debugfs."""
+
+
+def kernel_preemption(
+    *, preempt_file: Path = PREEMPT_FILE, cmdline: Path = Path("/proc/cmdline"), version: str | None = None
+) -> str:
+    """The running kernel's preemption model: ``rt`` (``PREEMPT_RT``), ``full``, ``lazy``,
+    ``voluntary``, ``none``, or ``""`` when it cannot be told.
+
+    It bounds what real-time priority can do. Under ``none`` or ``voluntary`` a
+    ``SCHED_FIFO`` thread that is woken while another task runs kernel code on its CPU
+    waits until that task returns to user space or passes a preemption point: a loop's
+    wake-up then comes late by whatever the kernel was doing for a browser or a recorder
+    (page-cache copies, memory unmapping), which no priority or pinning changes. This
+    project's 2-core VM boots with ``preempt=none`` on its command line (its debugfs file
+    is not readable from inside), and the robot counted about half of a soak's misses on
+    commands the controller had sent in time (`rabic inspect`).
+
+    Sources, first that answers: ``preempt_file`` (what is active now), ``preempt=`` on the
+    kernel's ``cmdline`` (a ``PREEMPT_DYNAMIC`` kernel's choice at boot), the kernel's
+    ``version`` string (``PREEMPT_RT``; ``PREEMPT`` alone: full).
+    """
+    with contextlib.suppress(OSError):
+        text = preempt_file.read_text()
+        start, end = text.find("("), text.find(")")
+        if 0 <= start < end:
+            return text[start + 1 : end].strip()
+    version = os.uname().version if version is None else version
+    if "PREEMPT_RT" in version:
+        return "rt"
+    with contextlib.suppress(OSError):
+        for word in cmdline.read_text().split():
+            if word.startswith("preempt="):
+                return word.split("=", 1)[1]
+    if "PREEMPT" in version.split():
+        return "full"  # built fully preemptible (not PREEMPT_DYNAMIC)
+    return ""  # a PREEMPT_DYNAMIC kernel's built-in default, or a kernel that does not say
+
+
 def lower_timer_slack() -> None:
     """Ask Linux for 1 µs timer slack (default 50 µs), so short sleeps end on time."""
     with contextlib.suppress(OSError):
@@ -303,23 +345,32 @@ class RealtimeScope:
         self.locked = lock_memory(quiet=True)
         if not self.locked:
             self.refused.append("locked memory (mlockall; raise RLIMIT_MEMLOCK)")
+        preemption = kernel_preemption()
+        kernel = (
+            f"; the kernel's preemption is {preemption!r}: a woken real-time thread waits while "
+            "another task runs kernel code on its CPU (boot with preempt=full, or PREEMPT_RT)"
+            if preemption in ("none", "voluntary")
+            else ""
+        )
         if self.refused:
             self._log.warning(
                 "%s real time: refused %s; running without them, a loaded machine (e.g. a browser "
                 "on the dashboard) can make it miss deadlines and trip the communication reflex "
-                "(--no-rt: normal scheduling, without this warning)",
+                "(--no-rt: normal scheduling, without this warning)%s",
                 self.role,
                 ", ".join(self.refused),
+                kernel,
             )
         else:
             self._log.info(
                 "%s real time: SCHED_FIFO %d on %d threads (new ones too), memory locked, "
-                "0 µs CPU latency, CPUs %s%s",
+                "0 µs CPU latency, CPUs %s%s%s",
                 self.role,
                 cfg.priority,
                 self.threads,
                 sorted(cfg.cpus) or "any",
                 ", idle polling" if self.idle_polling else "",
+                kernel,
             )
         return self
 

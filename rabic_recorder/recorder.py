@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import io
 import json
 import logging
 import os
@@ -773,13 +774,58 @@ def return_large_blocks(threshold: int = MMAP_THRESHOLD_BYTES) -> bool:
     return bool(mallopt is not None and mallopt(M_MMAP_THRESHOLD, threshold) == 1)
 
 
+WRITE_PIECE_BYTES = 64 << 10
+"""The most one ``write()`` system call of the recorder copies into the page cache [bytes].
+
+On a kernel that does not preempt (``preempt=none`` or ``voluntary``, as on this project's
+VM: :func:`rabic_contract.rt.kernel_preemption`) a real-time loop thread woken on the CPU
+where that copy runs waits until it ends, whatever the recorder's priority. A 1 s chunk is
+~1 MB in one call; a real-time thread on the writer's CPU then woke up to 0.34–0.41 ms late
+(p99 263–309 µs), against 0.18–0.22 ms (p99 118–140 µs) with 64 KiB calls and 0.07 ms
+with no writer (`rabic bench wakeup`'s waker beside a writer of 8 MiB files in calls of
+each size, 10 s each, 2026-12-25 05:54)."""
+
+
+class _PieceFile(io.RawIOBase):
+    """A file opened for writing whose every ``write`` copies at most
+    :data:`WRITE_PIECE_BYTES` (the buffered writer around it loops over the pieces)."""
+
+    def __init__(self, path: Path) -> None:
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def fileno(self) -> int:
+        return self._fd
+
+    def seek(self, offset: int, whence: int = os.SEEK_SET) -> int:
+        return os.lseek(self._fd, offset, whence)
+
+    def write(self, data: Any) -> int:
+        return os.write(self._fd, memoryview(data).cast("B")[:WRITE_PIECE_BYTES])
+
+    def close(self) -> None:
+        if not self.closed:
+            os.close(self._fd)
+        super().close()
+
+
+def open_for_recording(path: Path) -> io.BufferedWriter:
+    """``path`` opened (truncated) for writing in pieces of :data:`WRITE_PIECE_BYTES`."""
+    return io.BufferedWriter(_PieceFile(path), buffer_size=WRITE_PIECE_BYTES)
+
+
 def record(cfg: RecordConfig) -> int:
     """Record until a signal or ``duration_s``; returns the exit code."""
     cfg.out.parent.mkdir(parents=True, exist_ok=True)
     return_large_blocks()  # before the session: Zenoh's threads allocate too
     if cfg.raise_priority:
         raise_priority()  # before the session: Zenoh's threads inherit it
-    with open_session(cfg.zenoh) as session, open(cfg.out, "wb") as fh:
+    with open_session(cfg.zenoh) as session, open_for_recording(cfg.out) as fh:
         rec = Recorder(session, cfg.robot_id, fh, chunk_s=cfg.chunk_s, taps=cfg.taps)
         timer = None
         if cfg.duration_s is not None:

@@ -383,6 +383,8 @@ class MissRun:
 
 def miss_runs(tl: Timeline) -> list[MissRun]:
     """Every run of missed states, in time order (a robot restart ends a run)."""
+    if not tl.n_states:
+        return []
     status = tl.status
     bad = ((status == 1) | (status == 2)).astype(np.int8)
     # a run starts at a missed state whose predecessor was not missed or was another epoch's
@@ -580,6 +582,9 @@ def summarise(tl: Timeline, *, bucket_s: float = 60.0) -> dict[str, Any]:
         "late": int(np.count_nonzero(status == 1)),
         "unanswered": int(np.count_nonzero(status == 2)),
         "not_awaited": int(np.count_nonzero(status == 3)),
+        "answered": int(
+            np.count_nonzero(tl.answered)
+        ),  # awaited or not (the first answer meets an idle robot)
         "answered_more_than_once": int(np.count_nonzero(tl.answers > 1)),
         "answer_us": _percentiles_us(tl.answer_ns[tl.answered]),
         "max_state_gap_us": _us(gaps_all[widest]) if widest >= 0 else 0.0,

@@ -16,6 +16,7 @@ BENCHMARKS = (
     ("lockstep", "rabic_cli.bench.lockstep", "lock-step steps per second, in-process and over Zenoh"),
     ("soak", "rabic_cli.bench.soak", "a long closed-loop run (+ dashboard, recorder), a row per minute"),
     ("bridge", "rabic_cli.bench.bridge", "the FR3 bridge on franky-sim: over Zenoh vs in the bridge"),
+    ("wakeup", "rabic_cli.bench.wakeup", "how late a real-time thread wakes beside user and kernel work"),
 )
 
 

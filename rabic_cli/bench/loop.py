@@ -30,7 +30,7 @@ from rabic_cli.bench.stalls import Observers, measure_stalls, stalls_during_loop
 from rabic_cli.bench.udp import ping
 from rabic_contract.clock import summarize_us
 from rabic_contract.proc import Child, free_port, stop_all
-from rabic_contract.rt import add_rt_switch
+from rabic_contract.rt import add_rt_switch, kernel_preemption
 
 log = logging.getLogger("rabic.bench")
 
@@ -195,5 +195,6 @@ def bench(cfg: LoopBenchConfig) -> int:
     finally:
         stop_all(load, timeout_s=2)
     result["loadavg"] = list(os.getloadavg())
+    result["kernel_preemption"] = kernel_preemption()  # under none/voluntary, RT wake-ups wait for the kernel
     write_json(result, cfg.json_path)
     return 0

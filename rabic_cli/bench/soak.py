@@ -311,6 +311,29 @@ def check_recording(path: Path) -> dict[str, Any]:
         "MB": round(path.stat().st_size / 1e6, 1),
         "kinds": {k: c.as_dict() for k, c in kinds.items()},
         "recorder_summary": recorder_summary,
+        "misses": misses_from_recording(path),
+    }
+
+
+def misses_from_recording(path: Path) -> dict[str, Any]:
+    """Who missed, from the recording (`rabic inspect`'s pairing): the robot's own count,
+    how many of those states the controller answered late or never, and each trip with the
+    20 states before it. ~2.5 min and ~0.6 GB for a 30-minute recording."""
+    from rabic_recorder import timeline
+
+    s = timeline.summarise(timeline.load(path))
+    robot = s["robot_reported"]
+    ours = s["missed_by_the_controller_in_the_reported_span"]
+    return {
+        "robot_counted": robot["misses"],
+        "controller_late": s["late"],
+        "controller_never": s["unanswered"],
+        "controller_late_or_never_in_the_robots_span": ours,
+        "sent_in_time_arrived_late": max(0, robot["misses"] - ours),
+        "answer_us": s["answer_us"],
+        "max_state_gap_us": s["max_state_gap_us"],
+        "max_state_gap_t_s": s["max_state_gap_t_s"],
+        "trips": s["trips"],
     }
 
 

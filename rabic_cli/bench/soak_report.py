@@ -263,6 +263,21 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
             f"recording {recording['path']}: {'complete' if recording['complete'] else 'INCOMPLETE'}, "
             f"{recording['MB']:.0f} MB, recorded/published: {kinds}"
         )
+        m = recording.get("misses")
+        if m:
+            lines.append(
+                f"misses read from the recording: the robot counted {m['robot_counted']}; the controller "
+                f"answered {m['controller_late_or_never_in_the_robots_span']} of them late or never, "
+                f"{m['sent_in_time_arrived_late']} were sent in time and arrived late (`rabic inspect FILE`)"
+            )
+            for t in m["trips"]:
+                b = t["before"]
+                n = b["late"] + b["unanswered"] + b["in_time"]
+                lines.append(
+                    f"  trip at {t['t_s']:.3f} s of the recording: of the {n} states before it "
+                    f"{b['late']} late, {b['unanswered']} never, {b['in_time']} in time (arrived late); "
+                    f"`rabic inspect FILE --at {t['t_s']:.3f}`"
+                )
     lines.append(
         "goals: "
         + ", ".join(f"{k} {'-' if v is None else 'ok' if v else 'FAILED'}" for k, v in checks.items())

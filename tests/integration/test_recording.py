@@ -181,8 +181,9 @@ def _check_inspect(path: Path, states: int, commands: int) -> None:
     s = json.loads(summary.read_text())["summary"]
     awaited = s["in_time"] + s["late"] + s["unanswered"]
     assert s["states"] == states and s["commands"] == commands and s["answered_more_than_once"] == 0
-    # every command answered a recorded state (the recorder was up before the controller)
-    assert s["in_time"] + s["late"] == commands, s
+    # every command answered a recorded state (the recorder was up before the controller; the
+    # first one answers a state the robot sent while still idle: answered, not awaited)
+    assert s["answered"] == commands and s["in_time"] + s["late"] >= commands - 1, s
     assert awaited >= 0.9 * states and s["in_time"] >= 0.9 * awaited, s
     assert s["robot_reported"]["reported"] and s["robot_reported"]["cycles"] > 0
     assert 0.0 < s["answer_us"]["p50"] < s["deadline_us"] and s["clock_warning"] == ""

@@ -111,6 +111,14 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
     assert len(seqs) >= RECORDED_MIN_FRACTION * published, (len(seqs), published)
     assert json_states == len(seqs)
     assert result["recording"]["kinds"]["state"]["recorded"] == len(seqs)
+    # who missed, read from the recording: a state the controller answered late or never is
+    # one the robot missed (a command sent after the deadline arrives after it), so its count
+    # is within the robot's own (±2: the edges of the robot's health-reported span)
+    who = result["recording"]["misses"]
+    assert who["controller_late_or_never_in_the_robots_span"] <= who["robot_counted"] + 2, who
+    assert who["robot_counted"] >= 0.5 * misses, (who, misses)  # the same run, as the robot saw it
+    # the recording also holds the start-up and the stop, outside the rows
+    assert len(who["trips"]) >= summary["reflex_trips"], (who["trips"], summary["reflex_trips"])
 
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -11,6 +11,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -182,3 +183,21 @@ def test_a_thread_started_with_memory_locked_costs_its_small_stack_not_8_mib() -
     assert locked == "True", out.stdout + out.stderr
     assert float(cost_mb) < 3.0, out.stdout  # 1 MiB stack (+ the thread's own allocations); 8 before
     assert after == "0", out.stdout  # the interpreter's default again
+
+
+def test_the_kernels_preemption_model_is_read_from_what_the_kernel_says(tmp_path: Path) -> None:
+    from rabic_contract.rt import kernel_preemption
+
+    active = tmp_path / "preempt"
+    cmdline = tmp_path / "cmdline"
+    missing = tmp_path / "missing"
+    dynamic = "#1 SMP PREEMPT_DYNAMIC Tue Jan  1 00:00:00 UTC 1980"
+    active.write_text("none voluntary (full) lazy\n")
+    cmdline.write_text("console=ttyS0 quiet preempt=none panic=1\n")
+    # what is active now wins over the boot parameter (root may have switched it since)
+    assert kernel_preemption(preempt_file=active, cmdline=cmdline, version=dynamic) == "full"
+    assert kernel_preemption(preempt_file=missing, cmdline=cmdline, version=dynamic) == "none"
+    assert kernel_preemption(preempt_file=missing, cmdline=missing, version="#1 SMP PREEMPT_RT x") == "rt"
+    assert kernel_preemption(preempt_file=missing, cmdline=missing, version="#1 SMP PREEMPT Mon") == "full"
+    # a dynamic kernel booted without the parameter runs its built-in default: not known here
+    assert kernel_preemption(preempt_file=missing, cmdline=missing, version=dynamic) == ""

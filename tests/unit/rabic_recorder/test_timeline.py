@@ -171,6 +171,7 @@ def test_runs_trips_and_the_summary(recording: Path) -> None:
     s = timeline.summarise(tl, bucket_s=0.05)
     assert (s["in_time"], s["late"], s["unanswered"], s["not_awaited"]) == (31, 2, 8, 9)
     assert s["answered_more_than_once"] == 1 and s["robot_restarts"] == 1
+    assert s["answered"] == 23 + 10  # epoch 0: 5-35 less the 8 never; epoch 1: all
     # the robot's own count: its counter's growth (0 → 4 → 10), then a restart from 0
     assert s["robot_reported"]["misses"] == 10 and s["robot_reported"]["longest_run"] == 6
     assert s["missed_by_the_controller_in_the_reported_span"] == 10  # all of them, here
@@ -207,6 +208,20 @@ def test_a_truncated_recording_is_read_to_its_last_chunk(tmp_path: Path) -> None
     tl = timeline.load(path)
     assert not tl.complete and tl.error
     assert tl.n_states == 50 and timeline.summarise(tl)["late"] == 2
+
+
+def test_a_recording_without_states_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "empty.mcap"
+    with open(path, "wb") as fh:  # a recorder that heard only the robot's meta
+        w = RecordingWriter(fh, "fr3", chunk_s=1.0, chunk_size=4096)
+        meta = MetaMsg(seq=0, t_send_ns=T0, meta=sample_meta())
+        w.write("meta", codec.encode_meta(meta), T0, _Decoded(0, T0, "fr3"))
+        w.finish({})
+    s = timeline.summarise(timeline.load(path))
+    assert (s["states"], s["commands"], s["trips"], s["buckets"]) == (0, 0, [], [])
+    assert main(["inspect", str(path)]) == 0 and "0 states" in capsys.readouterr().out
+    assert main(["inspect", str(path), "--at", "1"]) == 0
+    assert "nothing recorded in that window" in capsys.readouterr().out
 
 
 def test_bad_requests_are_refused(recording: Path, tmp_path: Path) -> None:
