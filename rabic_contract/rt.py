@@ -196,7 +196,8 @@ def kernel_preemption(
     ``SCHED_FIFO`` thread that is woken while another task runs kernel code on its CPU
     waits until that task returns to user space or passes a preemption point: a loop's
     wake-up then comes late by whatever the kernel was doing for a browser or a recorder
-    (page-cache copies, memory unmapping), which no priority or pinning changes. This
+    (page-cache copies, memory unmapping), which no priority changes: only keeping that
+    work off the loops' CPUs does (a machine with CPUs to spare for it). This
     project's 2-core VM boots with ``preempt=none`` on its command line (its debugfs file
     is not readable from inside), and the robot counted about half of a soak's misses on
     commands the controller had sent in time (`rabic inspect`).
