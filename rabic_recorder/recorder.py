@@ -781,7 +781,7 @@ On a kernel that does not preempt (``preempt=none`` or ``voluntary``, as on this
 VM: :func:`rabic_contract.rt.kernel_preemption`) a real-time loop thread woken on the CPU
 where that copy runs waits until it ends, whatever the recorder's priority. A 1 s chunk is
 ~1 MB in one call; a real-time thread on the writer's CPU then woke up to 0.34–0.41 ms late
-(p99 263–309 µs), against 0.18–0.22 ms (p99 118–140 µs) with 64 KiB calls and 0.07 ms
+(p99 263–309 µs), against 0.18–0.22 ms (p99 118–140 µs) with 64 KiB calls and p99 43–72 µs
 with no writer (`rabic bench wakeup`'s waker beside a writer of 8 MiB files in calls of
 each size, 10 s each, 2026-12-25 05:54)."""
 

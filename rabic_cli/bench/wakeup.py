@@ -15,11 +15,12 @@ work:
 - ``mmap``: 64 MiB mapped, touched and unmapped over and over (page faults and unmapping:
   a browser, an allocator returning memory).
 
-Measured on this project's 2-core VM (``preempt=none``, 2026-12-25 05:48, 10 s each):
-idle p99.9 477 µs / max 1.7 ms; spin 42 µs / 0.4 ms; write 1.3 ms / 2.2 ms with 6.7 % of the
-wake-ups over 500 µs; mmap 6.1 ms / 11.3 ms. A deadline of 900 µs survives the first two
-and not the others: on such a kernel the loop's CPUs must not host the helpers' kernel work,
-however low their priority.
+Measured on this project's 2-core VM (``preempt=none``, 2026-12-25 05:48–05:54, 10 s each,
+2–4 runs; p99.9 / max): idle 78–477 µs / 0.13–2.2 ms (the host); spin 30–42 µs / 0.07–0.43 ms;
+write 614–1257 µs / 0.68–2.2 ms, with 1–6.7 % of the wake-ups over 500 µs in every run;
+mmap 79–106 µs / 0.23 ms in two runs, 6.1 / 11.3 ms in a first one. A 900 µs deadline
+survives user-space work beside the loop and not kernel work: on such a kernel the loops'
+CPUs must not host the helpers' kernel work, however low their priority.
 
 ``python -m rabic_cli.bench.wakeup waker CPU SECONDS`` is the measuring process (JSON on
 stdout), ``… load KIND CPU DIR`` one load.
