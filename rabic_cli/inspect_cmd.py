@@ -54,6 +54,8 @@ def run(ns: argparse.Namespace) -> int:
 
     if ns.at is not None and ns.trips:
         raise ParameterError("--at/--trips", "are both given", "one of them (or neither, for the summary)")
+    if ns.json is not None and not ns.json.parent.is_dir():
+        raise ParameterError("--json", f"is {ns.json}", "a file in an existing directory")
     if not (ns.before_ms >= 0 and ns.after_ms >= 0):
         raise ParameterError("--before-ms/--after-ms", f"are {ns.before_ms}/{ns.after_ms}", "≥ 0 ms")
     out: dict[str, Any] = {}

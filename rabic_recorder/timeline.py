@@ -386,13 +386,12 @@ def miss_runs(tl: Timeline) -> list[MissRun]:
     if not tl.n_states:
         return []
     status = tl.status
-    bad = ((status == 1) | (status == 2)).astype(np.int8)
-    # a run starts at a missed state whose predecessor was not missed or was another epoch's
+    bad = (status == 1) | (status == 2)
+    # a run starts at a missed state whose predecessor was not missed or was another epoch's,
+    # and ends before a state that was not missed or is a new epoch's
     new_epoch = np.r_[True, np.diff(tl.state_epoch) != 0]
-    prev_bad = np.r_[0, bad[:-1]].astype(bool) & ~new_epoch
-    starts = np.flatnonzero(bad.astype(bool) & ~prev_bad)
-    next_good = np.r_[~(bad[1:].astype(bool)) | new_epoch[1:], True]
-    ends = np.flatnonzero(bad.astype(bool) & next_good) + 1
+    starts = np.flatnonzero(bad & ~(np.r_[False, bad[:-1]] & ~new_epoch))
+    ends = np.flatnonzero(bad & np.r_[~bad[1:] | new_epoch[1:], True]) + 1
     out = []
     t_s = tl.t_s
     for a, b in zip(starts, ends, strict=True):
@@ -510,10 +509,9 @@ def robot_count(tl: Timeline, a_s: float = -np.inf, b_s: float = np.inf) -> dict
             continue
         if t >= b_s:
             break
-        if not seen and base is None:
+        if base is None:  # the span's first message, with none before it: counts from there
             base = h.misses
         seen = True
-        assert base is not None
         misses += h.misses - base if h.misses >= base else h.misses
         base = h.misses
         run = max(run, h.miss_run_recent)

@@ -279,3 +279,6 @@ def test_rabic_inspect_prints_and_writes_what_it_found(
     refused = tmp_path / "refused.json"
     assert main(["inspect", str(recording), "--at", "1", "--trips", "--json", str(refused)]) == 2
     assert not refused.exists() and "--at/--trips" in capsys.readouterr().err
+    # a JSON file nowhere to be written: refused before the recording is read
+    assert main(["inspect", str(recording), "--json", str(tmp_path / "no" / "such.json")]) == 2
+    assert "--json" in capsys.readouterr().err
