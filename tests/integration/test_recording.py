@@ -38,6 +38,7 @@ from mcap.reader import make_reader
 
 from rabic_contract.codec import decode_command, decode_health, decode_meta, decode_state, decode_telemetry
 from rabic_contract.keys import RobotKeys
+from rabic_recorder import timeline
 from rabic_recorder.recorder import KINDS, ReadResult, read_recording
 from tests.integration.conftest import Collector, Proc, wait_for
 
@@ -179,12 +180,17 @@ def _check_inspect(path: Path, states: int, commands: int) -> None:
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "reflex trips: 0" in proc.stdout, proc.stdout
     s = json.loads(summary.read_text())["summary"]
-    awaited = s["in_time"] + s["late"] + s["unanswered"]
+    n_awaited = s["in_time"] + s["late"] + s["unanswered"]
     assert s["states"] == states and s["commands"] == commands and s["answered_more_than_once"] == 0
-    # every command answered a recorded state (the recorder was up before the controller; the
-    # first one answers a state the robot sent while still idle: answered, not awaited)
-    assert s["answered"] == commands and s["in_time"] + s["late"] >= commands - 1, s
-    assert awaited >= 0.9 * states and s["in_time"] >= 0.9 * awaited, s
+    # every command answered a recorded state (the recorder was up before the controller)
+    assert s["answered"] == commands, s
+    # answered states the robot did not await are the run's edges only: those it sent idle
+    # before the controller's first command reached it, and those after it released the lease
+    tl = timeline.load(path)
+    awaited = np.flatnonzero(tl.status != 3)
+    edges = np.flatnonzero(tl.answered & (tl.status == 3))
+    assert ((edges < awaited[0]) | (edges > awaited[-1])).all(), (edges, awaited[[0, -1]])
+    assert n_awaited >= 0.9 * states and s["in_time"] >= 0.9 * n_awaited, s
     assert s["robot_reported"]["reported"] and s["robot_reported"]["cycles"] > 0
     assert 0.0 < s["answer_us"]["p50"] < s["deadline_us"] and s["clock_warning"] == ""
 
