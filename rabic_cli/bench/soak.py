@@ -41,7 +41,14 @@ import zenoh
 from dashboard.headless import END_DEAD_LINE, END_LIVE_LINE, last_page_memory, plots_at_end
 from rabic_cli.bench.results import LoopBenchConfig, loop_children, write_json
 from rabic_cli.bench.soak_report import goals, row_line, summarize, summary_lines, write_figure
-from rabic_cli.bench.soak_watch import EstimatePeaks, HealthTally, ProcessSampler, RecordingTail, SeqCount
+from rabic_cli.bench.soak_watch import (
+    MEMORY_SAMPLE_S,
+    EstimatePeaks,
+    HealthTally,
+    ProcessSampler,
+    RecordingTail,
+    SeqCount,
+)
 from rabic_cli.bench.stalls import Observed, Observers, measure_stalls, stalls_at_trip
 from rabic_cli.common import wait_recorder
 from rabic_contract.client import control_request
@@ -517,6 +524,7 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
             sampler.start(t0)
             next_row = t0 + int(cfg.row_s * 1e9)
             next_tail = t0 + int(TAIL_PERIOD_S * 1e9)
+            next_memory = t0 + int(MEMORY_SAMPLE_S * 1e9)
             next_restart = None if restart_s is None else t0 + int(restart_s * 1e9)
             while not stop.event.is_set():
                 now = time.monotonic_ns()
@@ -528,6 +536,9 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
                 if tail is not None and now >= next_tail:
                     tail.poll()
                     next_tail = now + int(TAIL_PERIOD_S * 1e9)
+                if now >= next_memory:
+                    sampler.sample_memory()
+                    next_memory = now + int(MEMORY_SAMPLE_S * 1e9)
                 if now >= min(next_row, end_ns):
                     rows.append(_row(len(rows), t0, now, row_start, tally, peaks, sampler, tail, browser))
                     print(row_line(rows[-1], n_rows), flush=True)
@@ -536,7 +547,9 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
                     if now >= end_ns:
                         break
                 _check_alive(children)
-                wake = min(next_row, end_ns, next_tail if tail else end_ns, next_restart or end_ns)
+                wake = min(
+                    next_row, end_ns, next_memory, next_tail if tail else end_ns, next_restart or end_ns
+                )
                 stop.event.wait(max(0.0, min(0.5, (wake - time.monotonic_ns()) * 1e-9)))
             stopped_by = stop.signal
             if stopped_by is not None:

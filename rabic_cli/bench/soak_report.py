@@ -34,14 +34,15 @@ def row_line(row: dict[str, Any], n_rows: int | None) -> str:
     total = f"/{n_rows}" if n_rows else ""
     rtt = row["rtt_us"]
     cpu = " ".join(f"{SHORT.get(k, k)} {_fmt(v)}" for k, v in row["cpu_percent"].items())
-    rss = " ".join(f"{SHORT.get(k, k)} {_fmt(v)}" for k, v in row["rss_MB"].items())
+    mem_key = "rss_floor_MB" if "rss_floor_MB" in row else "rss_MB"
+    rss = " ".join(f"{SHORT.get(k, k)} {_fmt(v)}" for k, v in row[mem_key].items())
     head = f"[{row['index'] + 1}{total} {row['t_end_s'] / 60:5.1f} min]"
     parts = [
         f"cycles {row['cycles']} misses {row['misses']} run-max {row['consecutive_misses_max']}"
         f" sr-min {row['success_rate_min']:.2f} reflex {row['reflex_trips']}",
         f"rtt µs p50 {_fmt(rtt['p50'])} p99 {_fmt(rtt['p99'])} max {_fmt(rtt['max'])}",
         f"cpu % {cpu}",
-        f"rss MB {rss}",
+        f"rss MB {'floor ' if mem_key == 'rss_floor_MB' else ''}{rss}",
         f"|φ̂| {_fmt(_peak(row['phi_abs_max']), '.3f')} ψ̂ {_fmt(_peak(row['psi_max']), '.3f')}",
     ]
     rec = row.get("recording")
@@ -72,13 +73,15 @@ def drift(rows: list[dict[str, Any]], key: str) -> dict[str, Any] | None:
     return {"middle_third_max": mid, "last_third_max": last, "ratio": ratio, "worst_ratio": worst}
 
 
-def rss_growth(rows: list[dict[str, Any]], warmup_s: float) -> dict[str, float | None]:
-    """Per process: RSS at the last row minus RSS at the first row that ends after
-    ``warmup_s`` [MB] (None: fewer than two rows after the warm-up)."""
+def rss_growth(rows: list[dict[str, Any]], warmup_s: float, key: str = "rss_MB") -> dict[str, float | None]:
+    """Per process: ``key`` (the RSS at the row's end; ``rss_floor_MB``: the row's lowest
+    reading) of the last row minus that of the first row that ends after ``warmup_s`` [MB]
+    (None: fewer than two rows after the warm-up, or rows without ``key``: soaks before
+    2026-12-25 read the RSS at each row's end only)."""
     after = [r for r in rows if r["t_end_s"] >= warmup_s - 1e-6]
-    if len(after) < 2:
+    if len(after) < 2 or any(key not in r for r in after):
         return dict.fromkeys(rows[-1]["rss_MB"] if rows else {}, None)
-    base, end = after[0]["rss_MB"], after[-1]["rss_MB"]
+    base, end = after[0][key], after[-1][key]
     return {k: None if base.get(k) is None or end.get(k) is None else round(end[k] - base[k], 1) for k in end}
 
 
@@ -147,6 +150,7 @@ def summarize(rows: list[dict[str, Any]], warmup_s: float) -> dict[str, Any]:
         },
         "rss_MB_end": rows[-1]["rss_MB"] if rows else {},
         "rss_growth_MB": growth,
+        "rss_floor_growth_MB": rss_growth(rows, warmup_s, "rss_floor_MB"),
         "rss_growth_after_s": warmup_s,
         "page_memory": page_memory_change(rows, warmup_s),
         "phi_abs_max": _max_over(rows, "phi_abs_max"),
@@ -168,7 +172,12 @@ def goals(
     # +16.1, -26.6, +49.3, +10.0 MB, heap floors 23.4->20.5 ... 25.2->22.8 MB), so the
     # goal holds the project's processes to the RSS bound and the page to the same bound on
     # its JS heap (page_memory_change); the browser's RSS is reported, not a goal.
-    growth = [g for k, g in summary["rss_growth_MB"].items() if g is not None and k != "browser"]
+    # The goal reads the rows' floors (ProcessSampler: the recorder's RSS swings ~2.4 MB and
+    # more within its 1 s chunk cycle, which one reading at a row's end cannot tell from a
+    # leak); the end readings' difference is reported too.
+    growth = [
+        g for k, g in summary.get("rss_floor_growth_MB", {}).items() if g is not None and k != "browser"
+    ]
     page = summary.get("page_memory")
     heap_growth = page.get("js_heap_growth_MB") if page else None
     drifts = [summary[k]["worst_ratio"] for k in ("phi_drift", "psi_drift") if summary[k] is not None]
@@ -178,7 +187,7 @@ def goals(
         "no_reflex": summary["reflex_trips"] == 0 and not summary.get("reflex_trips_at_stop"),
         f"success_rate_min>={SUCCESS_RATE_GOAL}": summary["success_rate_min"] >= SUCCESS_RATE_GOAL,
         f"miss_rate<={MISS_RATE_GOAL}": None if rate is None else rate <= MISS_RATE_GOAL,
-        f"rss_growth<={RSS_GOAL_MB}MB": (max(growth) <= RSS_GOAL_MB) if growth else None,
+        f"rss_floor_growth<={RSS_GOAL_MB}MB": (max(growth) <= RSS_GOAL_MB) if growth else None,
         f"page_heap_growth<={RSS_GOAL_MB}MB": None if heap_growth is None else heap_growth <= RSS_GOAL_MB,
         "recording_nothing_lost": None
         if recording is None
@@ -201,7 +210,9 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
         f"max {_fmt(rtt['max'])}",
         "cpu % (mean): " + ", ".join(f"{k} {v}" for k, v in s["cpu_percent_mean"].items()),
         "rss MB at end: " + ", ".join(f"{k} {_fmt(v)}" for k, v in s["rss_MB_end"].items()),
-        f"rss growth MB after {s['rss_growth_after_s']:.0f} s: "
+        f"rss growth MB after {s['rss_growth_after_s']:.0f} s, the rows' floors: "
+        + ", ".join(f"{k} {_fmt(v, '+.1f')}" for k, v in s.get("rss_floor_growth_MB", {}).items())
+        + "; their end readings: "
         + ", ".join(f"{k} {_fmt(v, '+.1f')}" for k, v in s["rss_growth_MB"].items()),
     ]
     page = s.get("page_memory")
@@ -322,10 +333,31 @@ def write_figure(rows: list[dict[str, Any]], path: Path, title: str) -> None:
         for kind in ("state", "command", "telemetry", "health"):
             ax.plot(t, [None if x is None else x[kind]["lost"] for x in rec], marker=".", label=kind)
     ax.set(ylabel="messages (cumulative)", title="lost in the recording")
-    for ax, key, ylabel in ((axes[2][0], "cpu_percent", "% of one core"), (axes[2][1], "rss_MB", "MB")):
-        for name in rows[0][key] if rows else {}:
-            ax.plot(t, [r[key][name] for r in rows], marker=".", label=name)
-        ax.set(ylabel=ylabel, title="CPU" if key == "cpu_percent" else "resident memory (RSS)")
+    ax = axes[2][0]
+    for name in rows[0]["cpu_percent"] if rows else {}:
+        ax.plot(t, [r["cpu_percent"][name] for r in rows], marker=".", label=name)
+    ax.set(ylabel="% of one core", title="CPU")
+    ax = axes[2][1]
+    ranged = bool(rows) and all("rss_floor_MB" in r for r in rows)
+    for name in rows[0]["rss_MB"] if rows else {}:
+        if not ranged:
+            ax.plot(t, [r["rss_MB"][name] for r in rows], marker=".", label=name)
+            continue
+        floor = [r["rss_floor_MB"][name] for r in rows]
+        peak = [r["rss_peak_MB"][name] for r in rows]
+        (line,) = ax.plot(t, floor, marker=".", label=name)
+        known = [
+            (x, lo, hi) for x, lo, hi in zip(t, floor, peak, strict=True) if lo is not None and hi is not None
+        ]
+        if known:
+            xs, los, his = zip(*known, strict=True)
+            ax.fill_between(xs, los, his, color=line.get_color(), alpha=0.2, lw=0)
+    ax.set(
+        ylabel="MB",
+        title="resident memory (RSS): each row's floor, shaded to its peak"
+        if ranged
+        else "resident memory (RSS)",
+    )
     heap = [(r.get("page_memory") or {}).get("js_heap_MB") for r in rows]
     if any(h is not None for h in heap):
         axes[2][1].plot(t, heap, ls="--", marker=".", color="black", label="page JS heap")

@@ -199,15 +199,32 @@ class EstimatePeaks:
         }
 
 
+MEMORY_SAMPLE_S = 0.37
+"""How often :meth:`ProcessSampler.sample_memory` is called between rows [s]: not a divisor
+of the recorder's 1 s chunk, so the samples walk over every phase of its cycle."""
+
+
 class ProcessSampler:
     """CPU [% of one core] and resident memory [MB] of each watched process between rows;
     a ``tree`` process counts with all its descendants (the browser: Playwright's driver and
-    chromium's processes; their RSS summed, so shared pages count more than once)."""
+    chromium's processes; their RSS summed, so shared pages count more than once).
+
+    Memory is read at each row's end (``rss_MB``) and, for the processes that are not trees,
+    also every :data:`MEMORY_SAMPLE_S` in between: each row has the lowest and highest
+    reading (``rss_floor_MB``, ``rss_peak_MB``; a tree's are its end reading). One reading a
+    row cannot tell a leak from a process's own cycle: the recorder's RSS climbs ~2.4 MB
+    through every 1 s chunk it builds and drops when the chunk is written (sampled every 50
+    ms, `rabic up --record`, 2026-12-25), more while its queue holds a backlog, and a 60 s
+    row falls on the same point of that cycle for minutes, then on another (soak r: 61.7 MB
+    for 20 rows, then 65–69). The floor is what the process keeps.
+    """
 
     def __init__(self) -> None:
         self._procs: dict[str, tuple[psutil.Process, bool]] = {}
         self._cpu: dict[str, float] = {}
         self._t_ns = 0
+        self._floor: dict[str, float] = {}
+        self._peak: dict[str, float] = {}
 
     def watch(self, name: str, pid: int, *, tree: bool = True) -> None:
         """Add a process (its CPU counts from now)."""
@@ -242,22 +259,44 @@ class ProcessSampler:
         """Start the first row at ``now_ns`` (monotonic)."""
         self._t_ns = now_ns
         self._cpu = {name: self._cpu_s(p, tree) for name, (p, tree) in self._procs.items()}
+        self._floor.clear()
+        self._peak.clear()
+
+    def _note(self, name: str, mb: float) -> None:
+        self._floor[name] = min(mb, self._floor.get(name, mb))
+        self._peak[name] = max(mb, self._peak.get(name, mb))
+
+    def sample_memory(self) -> None:
+        """Read the RSS of every watched process that is not a tree (a few µs each) into
+        the row's floor and peak."""
+        for name, (p, tree) in self._procs.items():
+            if not tree:
+                with contextlib.suppress(psutil.Error):
+                    self._note(name, p.memory_info().rss / MB)
 
     def take_row(self, now_ns: int) -> dict[str, Any]:
-        """``cpu_percent`` and ``rss_MB`` by process since the previous call (None: gone)."""
+        """``cpu_percent``, ``rss_MB`` (now), ``rss_floor_MB`` and ``rss_peak_MB`` (over the
+        row's readings, now's included) by process since the previous call (None: gone)."""
         wall_s = max((now_ns - self._t_ns) * 1e-9, 1e-9)
         cpu: dict[str, float | None] = {}
         rss: dict[str, float | None] = {}
+        floor: dict[str, float | None] = {}
+        peak: dict[str, float | None] = {}
         for name, (p, tree) in self._procs.items():
             if not p.is_running():
-                cpu[name] = rss[name] = None
+                cpu[name] = rss[name] = floor[name] = peak[name] = None
                 continue
             c = self._cpu_s(p, tree)
             cpu[name] = round(100.0 * (c - self._cpu[name]) / wall_s, 1)
-            rss[name] = round(self._rss_MB(p, tree), 1)
+            mb = self._rss_MB(p, tree)
+            self._note(name, mb)
+            rss[name] = round(mb, 1)
+            floor[name], peak[name] = round(self._floor[name], 1), round(self._peak[name], 1)
             self._cpu[name] = c
         self._t_ns = now_ns
-        return {"cpu_percent": cpu, "rss_MB": rss}
+        self._floor.clear()
+        self._peak.clear()
+        return {"cpu_percent": cpu, "rss_MB": rss, "rss_floor_MB": floor, "rss_peak_MB": peak}
 
 
 @dataclass

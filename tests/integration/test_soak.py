@@ -77,6 +77,8 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
         assert r["telemetry_messages"] > 0 and r["phi_abs_max"] is not None, r
         assert all(math.isfinite(x) for x in r["phi_abs_max"] + r["psi_max"]), r
         assert set(r["rss_MB"]) == {"emulator", "controller", "recorder", "bench"}, r["rss_MB"]
+        for k, mb in r["rss_MB"].items():  # read ~160 times a row: the end reading lies within
+            assert r["rss_floor_MB"][k] <= mb <= r["rss_peak_MB"][k], (k, r)
 
     # The benchmark's goal is no reflex at all; on this 2-core VM with other work a 20 ms
     # stall still happens now and then (the note of issue 14 has the figures), so the test
@@ -85,9 +87,9 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
     misses = sum(r["misses"] for r in rows)
     assert misses < 0.02 * cycles, (misses, cycles, summary["reflex_trips"], soak.output()[-4000:])
 
-    growth = summary["rss_growth_MB"]
-    assert set(growth) == {"emulator", "controller", "recorder", "bench"}, growth
-    assert all(g is not None and g < RSS_GROWTH_MB for g in growth.values()), growth
+    for growth in (summary["rss_growth_MB"], summary["rss_floor_growth_MB"]):
+        assert set(growth) == {"emulator", "controller", "recorder", "bench"}, growth
+        assert all(g is not None and g < RSS_GROWTH_MB for g in growth.values()), growth
 
     # the recording, read here directly rather than through the soak's own check
     res = ReadResult()

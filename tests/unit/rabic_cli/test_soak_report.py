@@ -13,7 +13,8 @@ def _summary(**over: Any) -> dict[str, Any]:
         "reflex_trips_at_stop": 0,
         "success_rate_min": 0.97,
         "miss_rate": 0.0005,
-        "rss_growth_MB": {"emulator": 0.0, "recorder": 3.4, "dashboard": 1.0, "browser": 49.3},
+        "rss_growth_MB": {"emulator": 0.0, "recorder": 6.7, "dashboard": 1.0, "browser": 49.3},
+        "rss_floor_growth_MB": {"emulator": 0.0, "recorder": 0.3, "dashboard": 1.0, "browser": 49.3},
         "page_memory": {
             "js_heap_MB": [18.3, 38.5],
             "js_heap_peak_MB": [41.4, 42.5],
@@ -29,14 +30,17 @@ def _summary(**over: Any) -> dict[str, Any]:
 
 def test_the_browser_s_rss_is_not_a_goal_its_page_s_heap_is() -> None:
     g = goals(_summary(), None, True)
-    assert g["rss_growth<=5.0MB"] is True  # chromium's own +49 MB is reported, not held to it
+    assert g["rss_floor_growth<=5.0MB"] is True  # chromium's own +49 MB is reported, not held to it
     assert g["page_heap_growth<=5.0MB"] is True  # soak o's floor rose 20 MB (one low reading), its peak 1.1
     assert g["no_reflex"] and g["dashboard_live_at_end"] and g["recording_nothing_lost"] is None
     leak = {"js_heap_MB": [20.0, 26.0], "js_heap_growth_MB": 6.0, "dom_nodes": [1285, 1900]}
     leak = goals(_summary(page_memory=leak), None, True)
     assert leak["page_heap_growth<=5.0MB"] is False
-    grown = _summary(rss_growth_MB={"emulator": 0.0, "recorder": 5.5, "browser": -3.0})
-    assert goals(grown, None, True)["rss_growth<=5.0MB"] is False
+    grown = _summary(rss_floor_growth_MB={"emulator": 0.0, "recorder": 5.5, "browser": -3.0})
+    assert goals(grown, None, True)["rss_floor_growth<=5.0MB"] is False
+    # a soak's rows without floors (before 2026-12-25): not measured, not passed on end readings
+    old = _summary(rss_floor_growth_MB={"emulator": None, "recorder": None})
+    assert goals(old, None, True)["rss_floor_growth<=5.0MB"] is None
     assert goals(_summary(page_memory=None), None, None)["page_heap_growth<=5.0MB"] is None
 
 

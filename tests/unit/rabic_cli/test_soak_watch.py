@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -13,7 +15,7 @@ import numpy as np
 
 from rabic_cli.bench.soak import add_observed_stalls, observed_summary
 from rabic_cli.bench.soak_report import drift, rss_growth
-from rabic_cli.bench.soak_watch import EstimatePeaks, HealthTally, RecordingTail, SeqCount
+from rabic_cli.bench.soak_watch import EstimatePeaks, HealthTally, ProcessSampler, RecordingTail, SeqCount
 from rabic_cli.bench.stalls import Observed
 from rabic_contract.clock import LatencySummary
 from rabic_contract.codec import encode_health, encode_state, encode_telemetry
@@ -164,6 +166,64 @@ def test_rss_growth_from_the_first_row_after_the_warm_up() -> None:
     rows = [{"t_end_s": 30.0 * (i + 1), "rss_MB": {"a": 100.0 + i, "b": None}} for i in range(4)]
     assert rss_growth(rows, 60.0) == {"a": 2.0, "b": None}
     assert rss_growth(rows[:2], 60.0) == {"a": None, "b": None}
+
+
+def test_rss_floor_growth_reads_the_rows_floors_and_needs_them_in_every_row() -> None:
+    rows = [
+        {"t_end_s": 60.0 * (i + 1), "rss_MB": {"rec": end}, "rss_floor_MB": {"rec": floor}}
+        for i, (end, floor) in enumerate([(61.7, 58.6), (68.4, 58.7), (61.8, 58.9), (67.1, 58.8)])
+    ]
+    assert rss_growth(rows, 60.0) == {"rec": 5.4}  # where each row's one reading fell
+    assert rss_growth(rows, 60.0, "rss_floor_MB") == {"rec": 0.2}
+    del rows[2]["rss_floor_MB"]
+    assert rss_growth(rows, 60.0, "rss_floor_MB") == {"rec": None}
+
+
+# a process that holds 64 MB, says so, frees it on a line from us, and says so again
+_BREATHER = """
+import sys
+buf = bytearray(64 << 20)
+buf[::4096] = b"x" * len(buf[::4096])
+print("big", flush=True)
+sys.stdin.readline()
+del buf
+print("small", flush=True)
+sys.stdin.readline()
+"""
+
+
+def test_a_row_keeps_the_floor_and_peak_of_the_readings_between_its_ends() -> None:
+    """The memory a process held in the middle of a row shows in its peak, not in the
+    reading at the row's end; the floor is what it kept."""
+    child = subprocess.Popen(
+        [sys.executable, "-c", _BREATHER], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+    assert child.stdin is not None and child.stdout is not None
+    try:
+        sampler = ProcessSampler()
+        sampler.watch("p", child.pid, tree=False)
+        sampler.start(time.monotonic_ns())
+        assert child.stdout.readline().strip() == "big"
+        sampler.sample_memory()
+        child.stdin.write("\n")
+        child.stdin.flush()
+        assert child.stdout.readline().strip() == "small"
+        row = sampler.take_row(time.monotonic_ns())
+        floor, peak, end = row["rss_floor_MB"]["p"], row["rss_peak_MB"]["p"], row["rss_MB"]["p"]
+        assert peak - floor > 50.0, row
+        assert end == floor, row
+        nxt = sampler.take_row(time.monotonic_ns())  # a new row: the peak is not carried over
+        assert nxt["rss_peak_MB"]["p"] - nxt["rss_floor_MB"]["p"] < 5.0, nxt
+        child.stdin.write("\n")
+        child.stdin.flush()
+        assert child.wait(10.0) == 0
+        gone = sampler.take_row(time.monotonic_ns())
+        assert gone["rss_floor_MB"]["p"] is None and gone["rss_MB"]["p"] is None
+    finally:
+        child.kill()
+        child.wait(10.0)
+        child.stdin.close()
+        child.stdout.close()
 
 
 def test_drift_compares_the_last_third_with_the_middle_third() -> None:
