@@ -121,6 +121,7 @@ def _summary(s: dict[str, Any], fh: TextIO) -> None:
         f"{robot['longest_run']}, success rate down to {robot['success_rate_min']:.2f}; of them the "
         f"controller answered {_n(ours)} late or never, and {_n(max(0, robot['misses'] - ours))} were "
         "sent in time and reached the robot after its deadline (the way back, or a slow robot)",
+        _robot_missed_line(s["robot_missed"]),
         f"the robot's longest gap between two states: {s['max_state_gap_us']:.0f} µs, at "
         f"{s['max_state_gap_t_s']:.4f} s; restarts: {s['robot_restarts']}",
     ]
@@ -153,9 +154,22 @@ def _summary(s: dict[str, Any], fh: TextIO) -> None:
     print("\n".join(lines), file=fh)
 
 
+def _robot_missed_line(m: dict[str, Any]) -> str:
+    """The states the robot missed, read from its success rate, by cause."""
+    a, h = m["answer_us_in_time_missed"], m["answer_us_hit"]
+    return (
+        f"state by state, from the robot's success rate ({_n(m['known'])} states known): it missed "
+        f"{_n(m['missed'])}, answered late {_n(m['answered_late'])}, never {_n(m['never_answered'])}, in "
+        f"time {_n(m['answered_in_time'])}; those in time left the controller p50 {a['p50']:.0f} / p99 "
+        f"{a['p99']:.0f} µs after their state (the states it did not miss: {h['p50']:.0f} / {h['p99']:.0f}), "
+        f"and after {_n(m['in_time_then_robot_late'])} of them the robot's next state came late too"
+    )
+
+
 def _window(rows: list[dict[str, Any]], at_s: float, fh: TextIO) -> None:
     print(
-        f"{'t − at [ms]':>11} {'tick':>9} {'gap [µs]':>9} {'answer [µs]':>11}  {'status':<12} {'mode':<7} sr",
+        f"{'t − at [ms]':>11} {'tick':>9} {'gap [µs]':>9} {'answer [µs]':>11}  {'status':<12} {'mode':<7} sr"
+        "    robot",
         file=fh,
     )
     for r in rows:
@@ -166,7 +180,7 @@ def _window(rows: list[dict[str, Any]], at_s: float, fh: TextIO) -> None:
             more = f" ×{r['answers']}" if r["answers"] > 1 else ""
             print(
                 f"{dt_ms:11.3f} {r['tick']:9d} {gap:>9} {ans:>11}{more}  {r['status']:<12} {r['mode']:<7} "
-                f"{r['success_rate']:.2f}",
+                f"{r['success_rate']:.2f}  {r['robot'] or ''}",
                 file=fh,
             )
         else:

@@ -39,7 +39,7 @@ import numpy as np
 
 from rabic_contract import codec
 from rabic_contract.errors import DecodeError, ParameterError
-from rabic_contract.messages import CONSECUTIVE_MISS_LIMIT, HealthMsg
+from rabic_contract.messages import CONSECUTIVE_MISS_LIMIT, SUCCESS_RATE_WINDOW, HealthMsg
 from rabic_contract.robot import MODE_MOVE, MODES
 from rabic_recorder.recorder import RAW_ENCODING, ReadResult, RecordingError, _command_dof, read_recording
 
@@ -56,6 +56,8 @@ IN_TIME, LATE, UNANSWERED, NOT_AWAITED = "in time", "late", "unanswered", "not a
 
 _KINDS = ("state", "command", "health", "meta")
 _MOVE = MODES.index(MODE_MOVE)
+_ROBOT_VERDICT = {1: "hit", 0: "missed", -1: None}
+"""A state's :attr:`Timeline.robot_outcome` as :func:`window` gives it."""
 _STATE_ARRAYS = (
     "state_seq",
     "state_tick",
@@ -94,6 +96,9 @@ class Timeline:
         controllers: the controller ids seen, in order of appearance.
         health: ``(send time [s], message)`` in send order.
         rejected: payloads the contract's decoders reject, per kind (not paired).
+        robot_outcome: per state, what the robot itself made of it, read from its success
+            rate (:func:`robot_outcomes`): 1 its command arrived in time, 0 the robot missed
+            it, -1 not known (not awaited, or the rate's window not known there).
     """
 
     path: Path
@@ -122,6 +127,7 @@ class Timeline:
     controllers: list[str]
     health: list[tuple[float, HealthMsg]]
     rejected: dict[str, int] = field(default_factory=dict)
+    robot_outcome: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
 
     @property
     def n_states(self) -> int:
@@ -342,7 +348,70 @@ def _pair(tl: Timeline) -> Timeline:
         answer[found] = tl.cmd_t_send_ns[cmd_idx] - tl.state_t_send_ns[found]
         answers[found] = counts[pos_c[found]]
     tl.answered, tl.answer_ns, tl.answers = found, answer, answers
+    tl.robot_outcome = robot_outcomes(
+        tl.state_success_rate, tl.state_seq, tl.state_epoch, tl.state_mode == _MOVE
+    )
     return tl
+
+
+def robot_outcomes(
+    success_rate: np.ndarray,
+    seq: np.ndarray,
+    epoch: np.ndarray,
+    awaited: np.ndarray,
+    window: int = SUCCESS_RATE_WINDOW,
+) -> np.ndarray:
+    """Which states the robot itself missed, read back from the success rate it sent.
+
+    Each state carries the robot's ``success_rate``: the share of its last ``window`` closed
+    cycles in which the command came in time, taken before the state's own cycle (a cycle is
+    closed only for a state the robot awaited an answer to). So from one state to the next
+    of the same run, ``window × Δrate`` is the outcome of the state's cycle minus that of the
+    cycle ``window`` before: with the window known, the outcome follows. The window is known
+    wherever the rate reads 1 (every cycle in it a hit), as it does most of the time, and is
+    carried forward from there; where a step contradicts it (the robot's counters reset, a
+    state missing from the recording), the outcomes are unknown until the rate reads 1 again.
+
+    This is the robot's verdict, which the answer times cannot give: an answer sent in time
+    can still reach the robot after its deadline.
+
+    Args:
+        success_rate, seq, epoch, awaited: per state, in send order (shape (n,)).
+        window: the robot's success-rate window [cycles].
+
+    Returns:
+        Per state (int8): 1 the robot had its command in time, 0 it missed it, -1 unknown
+        (not awaited, the last state of a run, or the window not known).
+    """
+    n = int(seq.shape[0])
+    out = [-1] * n
+    ok = np.rint(np.asarray(success_rate, np.float64) * window).astype(np.int64).tolist()
+    seq_l, ep_l, aw = seq.tolist(), epoch.tolist(), np.asarray(awaited, bool).tolist()
+    ring, pos, zeros, known = [1] * window, 0, 0, False
+    for k in range(n - 1):
+        if ep_l[k + 1] != ep_l[k]:  # a restarted robot: its window starts full again
+            ring, pos, zeros, known = [1] * window, 0, 0, True
+            continue
+        if ok[k] == window:  # every cycle in the window a hit
+            if zeros:
+                ring, zeros = [1] * window, 0
+            known = True
+        if not aw[k]:
+            continue  # no cycle closed for this state
+        if seq_l[k + 1] != seq_l[k] + 1:
+            known = False  # a state missing in between: its cycle unknown
+            continue
+        if not known:
+            continue
+        c = ring[pos] + ok[k + 1] - ok[k]
+        if c not in (0, 1):
+            known = False
+            continue
+        zeros += (c == 0) - (ring[pos] == 0)
+        ring[pos] = c
+        pos = (pos + 1) % window
+        out[k] = c
+    return np.asarray(out, np.int8)
 
 
 # ---------------------------------------------------------------- what to say about it
@@ -530,6 +599,39 @@ def _controller_misses(tl: Timeline) -> int:
     return int(np.count_nonzero((seg == 1) | (seg == 2)))
 
 
+ROBOT_LATE_GAP = 1.1
+"""A state that follows the one before by more than this many periods came late: the robot's
+own loop was held up (on a miss it steps at its deadline and still publishes on time)."""
+
+
+def robot_missed(tl: Timeline) -> dict[str, Any]:
+    """The states the robot itself missed (:attr:`Timeline.robot_outcome`), by what the
+    controller did: answered late, never, or in time (then the answer reached the robot
+    after its deadline). For those answered in time: when the answers left the controller
+    (against the answers to the states it did not miss), and how many of them the robot
+    followed with a late state of its own (:data:`ROBOT_LATE_GAP`: its loop held up too).
+    ``taken_though_sent_late``: answers sent after the deadline that the robot still took,
+    having itself woken after its deadline to find them there."""
+    outcome, status = tl.robot_outcome, tl.status
+    missed, hit = outcome == 0, outcome == 1
+    in_time = missed & (status == 0)
+    nxt = np.zeros(tl.n_states, np.int64)
+    if tl.n_states > 1:
+        nxt[:-1] = np.diff(tl.state_t_send_ns)
+    followed_late = in_time & (nxt > ROBOT_LATE_GAP * tl.period_ns)
+    return {
+        "known": int(np.count_nonzero(outcome >= 0)),
+        "missed": int(np.count_nonzero(missed)),
+        "answered_late": int(np.count_nonzero(missed & (status == 1))),
+        "never_answered": int(np.count_nonzero(missed & (status == 2))),
+        "answered_in_time": int(np.count_nonzero(in_time)),
+        "answer_us_in_time_missed": _percentiles_us(tl.answer_ns[in_time]),
+        "answer_us_hit": _percentiles_us(tl.answer_ns[hit & tl.answered]),
+        "in_time_then_robot_late": int(np.count_nonzero(followed_late)),
+        "taken_though_sent_late": int(np.count_nonzero(hit & (status == 1))),
+    }
+
+
 def summarise(tl: Timeline, *, bucket_s: float = 60.0) -> dict[str, Any]:
     """The whole timeline in numbers, and per ``bucket_s`` (a minute by default)."""
     if not bucket_s > 0:
@@ -590,6 +692,7 @@ def summarise(tl: Timeline, *, bucket_s: float = 60.0) -> dict[str, Any]:
         "robot_restarts": int(tl.state_epoch[-1]) if tl.n_states else 0,
         "robot_reported": robot_count(tl) | {"cycles": tl.health[-1][1].cycles if tl.health else 0},
         "missed_by_the_controller_in_the_reported_span": _controller_misses(tl),
+        "robot_missed": robot_missed(tl),
         "clock_warning": tl.clock_warning,
         "trips": [x.as_dict() for x in trips(tl)],
         "longest_runs": [r.as_dict() for r in sorted(runs, key=lambda r: (-r.length, r.t_s))[:10]],
@@ -620,6 +723,7 @@ def window(tl: Timeline, at_s: float, before_ms: float, after_ms: float) -> list
                 "status": (IN_TIME, LATE, UNANSWERED, NOT_AWAITED)[int(status[i])],
                 "mode": MODES[int(tl.state_mode[i])],
                 "success_rate": round(float(tl.state_success_rate[i]), 3),
+                "robot": _ROBOT_VERDICT[int(tl.robot_outcome[i])],
                 "reflex": bool(tl.state_reflex[i]),
             }
         )

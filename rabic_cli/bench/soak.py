@@ -324,8 +324,9 @@ def check_recording(path: Path) -> dict[str, Any]:
 
 def misses_from_recording(path: Path) -> dict[str, Any]:
     """Who missed, from the recording (`rabic inspect`'s pairing): the robot's own count,
-    how many of those states the controller answered late or never, and each trip with the
-    20 states before it. ~2.5 min and ~0.6 GB for a 30-minute recording."""
+    how many of those states the controller answered late or never, the robot's misses state
+    by state (``per_state``: :func:`rabic_recorder.timeline.robot_missed`), and each trip
+    with the 20 states before it. ~2.5 min and ~0.6 GB for a 30-minute recording."""
     from rabic_recorder import timeline
 
     s = timeline.summarise(timeline.load(path))
@@ -337,6 +338,7 @@ def misses_from_recording(path: Path) -> dict[str, Any]:
         "controller_never": s["unanswered"],
         "controller_late_or_never_in_the_robots_span": ours,
         "sent_in_time_arrived_late": max(0, robot["misses"] - ours),
+        "per_state": s["robot_missed"],
         "answer_us": s["answer_us"],
         "max_state_gap_us": s["max_state_gap_us"],
         "max_state_gap_t_s": s["max_state_gap_t_s"],

@@ -74,11 +74,16 @@ def drift(rows: list[dict[str, Any]], key: str) -> dict[str, Any] | None:
 
 
 def rss_growth(rows: list[dict[str, Any]], warmup_s: float, key: str = "rss_MB") -> dict[str, float | None]:
-    """Per process: ``key`` (the RSS at the row's end; ``rss_floor_MB``: the row's lowest
-    reading) of the last row minus that of the first row that ends after ``warmup_s`` [MB]
-    (None: fewer than two rows after the warm-up, or rows without ``key``: soaks before
-    2026-12-25 read the RSS at each row's end only)."""
-    after = [r for r in rows if r["t_end_s"] >= warmup_s - 1e-6]
+    """Per process: ``key`` of the last row minus that of the first row after ``warmup_s``
+    [MB]: for ``rss_MB`` (the RSS at the row's end) the first row that ends after it, for
+    ``rss_floor_MB`` (the row's lowest reading) the first that starts after it, since its
+    floor covers the whole row (soak s: the soak's own process at 58 MB early in its first
+    minute, 70 MB at its end). None: fewer than two such rows, or rows without ``key`` (soaks
+    before 2026-12-25 read the RSS at each row's end only)."""
+    if key == "rss_MB":
+        after = [r for r in rows if r["t_end_s"] >= warmup_s - 1e-6]
+    else:
+        after = [r for r in rows if r["t_end_s"] - r["seconds"] >= warmup_s - 1e-6]
     if len(after) < 2 or any(key not in r for r in after):
         return dict.fromkeys(rows[-1]["rss_MB"] if rows else {}, None)
     base, end = after[0][key], after[-1][key]
@@ -281,6 +286,16 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
                 f"answered {m['controller_late_or_never_in_the_robots_span']} of them late or never, "
                 f"{m['sent_in_time_arrived_late']} were sent in time and arrived late (`rabic inspect FILE`)"
             )
+            per = m.get("per_state")
+            if per:
+                a = per["answer_us_in_time_missed"]
+                lines.append(
+                    f"  state by state, from the robot's success rate: it missed {per['missed']} "
+                    f"(late {per['answered_late']}, never {per['never_answered']}, answered in time "
+                    f"{per['answered_in_time']}: those sent p50 {a['p50']:.0f} / p99 {a['p99']:.0f} µs after "
+                    f"their state; after {per['in_time_then_robot_late']} of them the robot's next state "
+                    "came late too)"
+                )
             for t in m["trips"]:
                 b = t["before"]
                 n = b["late"] + b["unanswered"] + b["in_time"]

@@ -119,6 +119,11 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
     who = result["recording"]["misses"]
     assert who["controller_late_or_never_in_the_robots_span"] <= who["robot_counted"] + 2, who
     assert who["robot_counted"] >= 0.5 * misses, (who, misses)  # the same run, as the robot saw it
+    # state by state, from the robot's success rate: the robot's own misses, its count within
+    # a few (the states at the edges of its health-reported span, or not known there)
+    per = who["per_state"]
+    assert abs(per["missed"] - who["robot_counted"]) <= max(5, 0.05 * who["robot_counted"]), who
+    assert per["answered_late"] + per["never_answered"] + per["answered_in_time"] == per["missed"], per
     # the recording also holds the start-up and the stop, outside the rows
     assert len(who["trips"]) >= summary["reflex_trips"], (who["trips"], summary["reflex_trips"])
 

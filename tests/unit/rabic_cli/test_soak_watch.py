@@ -170,12 +170,15 @@ def test_rss_growth_from_the_first_row_after_the_warm_up() -> None:
 
 def test_rss_floor_growth_reads_the_rows_floors_and_needs_them_in_every_row() -> None:
     rows = [
-        {"t_end_s": 60.0 * (i + 1), "rss_MB": {"rec": end}, "rss_floor_MB": {"rec": floor}}
-        for i, (end, floor) in enumerate([(61.7, 58.6), (68.4, 58.7), (61.8, 58.9), (67.1, 58.8)])
+        {"t_end_s": 60.0 * (i + 1), "seconds": 60.0, "rss_MB": {"rec": end}, "rss_floor_MB": {"rec": floor}}
+        for i, (end, floor) in enumerate(
+            [(61.7, 52.0), (61.7, 58.6), (68.4, 58.7), (61.8, 58.9), (67.1, 58.8)]
+        )
     ]
     assert rss_growth(rows, 60.0) == {"rec": 5.4}  # where each row's one reading fell
+    # from the first row that starts after the warm-up: the first row's floor lies in it
     assert rss_growth(rows, 60.0, "rss_floor_MB") == {"rec": 0.2}
-    del rows[2]["rss_floor_MB"]
+    del rows[3]["rss_floor_MB"]
     assert rss_growth(rows, 60.0, "rss_floor_MB") == {"rec": None}
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -18,9 +19,10 @@ from rabic_cli.main import main
 from rabic_contract import codec
 from rabic_contract.clock import LatencySummary
 from rabic_contract.errors import ParameterError
-from rabic_contract.messages import CommandMsg, HealthMsg, MetaMsg, StateMsg
+from rabic_contract.messages import CONSECUTIVE_MISS_LIMIT, CommandMsg, HealthMsg, MetaMsg, StateMsg
 from rabic_recorder import timeline
 from rabic_recorder.recorder import RecordingError, RecordingWriter, _Decoded
+from robot_runtime.deadline import DeadlineMonitor
 from tests.unit.rabic_contract.contract_samples import sample_meta, sample_state
 
 MS = 1_000_000
@@ -35,10 +37,14 @@ NEVER = {11, 12, *range(30, 36)}  # not answered
 TWICE = 20  # answered by two commands
 LAGGED = range(15, 20)  # the recorder wrote the state 3 ms late, after its command
 REFLEX = range(36, 40)  # the robot in its reflex after the run 30-35
+ARRIVED_LATE = 25  # answered at 300 µs, but the robot counted it missed
+ROBOT_MISSED = {*LATE_US, *NEVER, ARRIVED_LATE}  # each state's success rate says so
 
 
-def _state(seq: int, t_ns: int, mode: str, reflex: bool = False) -> StateMsg:
-    st = dataclasses.replace(sample_state(), tick=seq, time_s=seq * 1e-3, mode=mode, reflex=reflex)
+def _state(seq: int, t_ns: int, mode: str, reflex: bool = False, success_rate: float = 1.0) -> StateMsg:
+    st = dataclasses.replace(
+        sample_state(), tick=seq, time_s=seq * 1e-3, mode=mode, reflex=reflex, success_rate=success_rate
+    )
     return StateMsg(robot_id="fr3", seq=seq, t_send_ns=t_ns, state=st)
 
 
@@ -89,11 +95,18 @@ def _write(path: Path, *, finish: bool = True) -> None:
         put("command", codec.encode_command(c), t_ns + 50_000, cmd_seq, t_ns)
         cmd_seq += 1
 
+    mon = DeadlineMonitor()  # labels each state with the robot's success rate
     for seq in range(40):
         t = T0 + seq * MS
         mode = "idle" if seq in IDLE else "reflex" if seq in REFLEX else "move"
         lag = 3 * MS if seq in LAGGED else 40_000
-        put("state", codec.encode_state(_state(seq, t, mode, seq in REFLEX)), t + lag, seq, t)
+        st = _state(seq, t, mode, seq in REFLEX, mon.success_rate)
+        put("state", codec.encode_state(st), t + lag, seq, t)
+        if mode == "move":
+            if seq in ROBOT_MISSED:
+                mon.miss(seq)
+            else:
+                mon.hit(300_000)
         if mode == "move" and seq not in NEVER:
             answer(seq, t + LATE_US.get(seq, 300) * 1000)
             if seq == TWICE:
@@ -252,6 +265,7 @@ def test_rabic_inspect_prints_and_writes_what_it_found(
     text = capsys.readouterr().out
     assert "reflex trips: 1" in text and REASON in text and "0 late, 6 never and 14 in time" in text
     assert json.loads(out.read_text())["summary"]["unanswered"] == 8
+    assert "it missed 11, answered late 2, never 8, in time 1" in text
     assert main(["inspect", str(recording), "--trips", "--before-ms", "2.5", "--after-ms", "0.5"]) == 0
     text = capsys.readouterr().out
     assert "reflex at" in text and text.count("unanswered") == 2
@@ -275,6 +289,7 @@ def test_rabic_inspect_prints_and_writes_what_it_found(
     )
     rows = json.loads(at.read_text())["rows"]
     assert [r["status"] for r in rows if r["kind"] == "state"] == ["late", "unanswered", "unanswered"]
+    assert [r["robot"] for r in rows if r["kind"] == "state"] == ["missed"] * 3
     # both modes at once: refused, nothing written
     refused = tmp_path / "refused.json"
     assert main(["inspect", str(recording), "--at", "1", "--trips", "--json", str(refused)]) == 2
@@ -282,3 +297,80 @@ def test_rabic_inspect_prints_and_writes_what_it_found(
     # a JSON file nowhere to be written: refused before the recording is read
     assert main(["inspect", str(recording), "--json", str(tmp_path / "no" / "such.json")]) == 2
     assert "--json" in capsys.readouterr().err
+
+
+def _robot_run(rng: np.random.Generator, n: int, *, reset_at: int, seq0: int = 0) -> dict[str, list[Any]]:
+    """States as the robot's own deadline monitor labels them (the rate taken before each
+    state's cycle, a cycle closed only in ``move``): idle first, random misses with bursts,
+    a run of 20 into the reflex, its recovery, and a counter reset while moving."""
+    mon = DeadlineMonitor()
+    out: dict[str, list[Any]] = {"sr": [], "seq": [], "awaited": [], "truth": []}
+    idle_until, reflex_left = 30, 0
+    burst = 0
+    for k in range(n):
+        awaited = k >= idle_until and not mon.reflex
+        out["sr"].append(mon.success_rate)
+        out["seq"].append(seq0 + k)
+        out["awaited"].append(awaited)
+        if k == reset_at:
+            mon.reset()  # a scenario restart: the window full again
+        if not awaited:
+            out["truth"].append(-1)
+            reflex_left -= 1
+            if mon.reflex and reflex_left <= 0:
+                mon.recover()
+            continue
+        if burst == 0 and rng.random() < 0.005:
+            burst = int(rng.integers(2, 8)) if k < n // 2 else 0
+        if k == n // 2:
+            burst = CONSECUTIVE_MISS_LIMIT  # into the reflex
+        hit = burst == 0 and rng.random() > 0.005
+        burst = max(0, burst - 1)
+        if hit:
+            mon.hit(300_000)
+        elif mon.miss(k):
+            reflex_left = 50
+        out["truth"].append(1 if hit else 0)
+    return out
+
+
+def test_the_robot_s_outcome_per_state_is_read_back_from_its_success_rate() -> None:
+    """Against the robot's own deadline monitor: every outcome given is the monitor's, the
+    window is known nearly everywhere, and a state missing from the recording or a counter
+    reset leaves only the states up to the next full window unknown."""
+    rng = np.random.default_rng(7)
+    a = _robot_run(rng, 3000, reset_at=2200)
+    b = _robot_run(rng, 800, reset_at=-1)  # the robot restarted: seq from 0 again
+    del a["sr"][1200], a["seq"][1200], a["awaited"][1200], a["truth"][1200]  # not recorded
+    sr = np.array(a["sr"] + b["sr"])
+    seq = np.array(a["seq"] + b["seq"], np.int64)
+    epoch = np.array([0] * len(a["seq"]) + [1] * len(b["seq"]), np.int64)
+    awaited = np.array(a["awaited"] + b["awaited"])
+    truth = np.array(a["truth"] + b["truth"], np.int8)
+    got = timeline.robot_outcomes(sr, seq, epoch, awaited)
+    known = got >= 0
+    assert np.array_equal(got[known], truth[known])
+    assert np.count_nonzero(truth == 0) > 50  # misses there were to find: all of them found
+    assert np.count_nonzero(known & (truth == 0)) == np.count_nonzero(truth == 0)
+    assert not known[~awaited].any()
+    # unknown among the awaited: the state before the unrecorded one, the one whose cycle
+    # the reset overwrote, and each run's last (no next rate to read)
+    n_a = len(a["seq"])
+    assert set(np.flatnonzero(awaited & ~known)) == {1199, 2199, n_a - 1, len(seq) - 1}
+
+
+def test_the_robot_s_own_misses_are_split_by_what_the_controller_did(recording: Path) -> None:
+    """The script's success rates are the robot's monitor's: it missed the late, the never
+    answered and one state answered in time (the answer arrived after its deadline)."""
+    tl = timeline.load(recording)
+    first = tl.state_epoch == 0
+    expected = [-1 if q in IDLE or q in REFLEX else 0 if q in ROBOT_MISSED else 1 for q in range(40)]
+    assert tl.robot_outcome[first].tolist() == expected
+    assert tl.robot_outcome[~first].tolist() == [1] * 9 + [-1]  # the last state: no next rate
+    m = timeline.summarise(tl)["robot_missed"]
+    assert (m["missed"], m["answered_late"], m["never_answered"], m["answered_in_time"]) == (11, 2, 8, 1)
+    assert m["known"] == 31 + 9 and m["taken_though_sent_late"] == 0
+    assert m["answer_us_in_time_missed"]["max"] == 300.0
+    rows = timeline.window(tl, (T0 + ARRIVED_LATE * MS - tl.start_ns) * 1e-9, 1.5, 1.5)
+    verdicts = [(r["tick"], r["status"], r["robot"]) for r in rows if r["kind"] == "state"]
+    assert verdicts == [(24, "in time", "hit"), (25, "in time", "missed"), (26, "in time", "hit")]
