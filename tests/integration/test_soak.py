@@ -37,6 +37,10 @@ from tests.integration.conftest import Proc
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 MINUTES = 2
+ROW_S = 30.0
+WARMUP_S = 30.0
+"""Rows of 30 s after a 30 s warm-up: the RSS floors' growth needs two rows that start after
+it (a row's floor covers the whole row)."""
 RSS_GROWTH_MB = 30.0
 RECORDED_MIN_FRACTION = 0.999
 DRIVEN_MIN_FRACTION = 0.9
@@ -64,6 +68,10 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
         "--rt",
         "--stall-seconds",
         str(STALL_S),
+        "--row-seconds",
+        str(ROW_S),
+        "--warmup-seconds",
+        str(WARMUP_S),
     )
     code = soak.wait(MINUTES * 60 + 300)
     assert code == 0, soak.output()[-4000:]
@@ -71,7 +79,7 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
     assert result["completed"], result["error"]
     rows, summary = result["rows"], result["summary"]
 
-    assert len(rows) == MINUTES, [r["t_end_s"] for r in rows]
+    assert len(rows) == round(MINUTES * 60 / ROW_S), [r["t_end_s"] for r in rows]
     for r in rows:
         assert r["cycles"] >= DRIVEN_MIN_FRACTION * 1000 * r["seconds"], r
         assert r["telemetry_messages"] > 0 and r["phi_abs_max"] is not None, r
