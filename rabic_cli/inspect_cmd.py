@@ -121,7 +121,7 @@ def _summary(s: dict[str, Any], fh: TextIO) -> None:
         f"{robot['longest_run']}, success rate down to {robot['success_rate_min']:.2f}; of them the "
         f"controller answered {_n(ours)} late or never, and {_n(max(0, robot['misses'] - ours))} were "
         "sent in time and reached the robot after its deadline (the way back, or a slow robot)",
-        _robot_missed_line(s["robot_missed"]),
+        robot_missed_line(s["robot_missed"]),
         f"the robot's longest gap between two states: {s['max_state_gap_us']:.0f} µs, at "
         f"{s['max_state_gap_t_s']:.4f} s; restarts: {s['robot_restarts']}",
     ]
@@ -154,7 +154,7 @@ def _summary(s: dict[str, Any], fh: TextIO) -> None:
     print("\n".join(lines), file=fh)
 
 
-def _robot_missed_line(m: dict[str, Any]) -> str:
+def robot_missed_line(m: dict[str, Any]) -> str:
     """The states the robot missed, read from its success rate, by cause."""
     a, h = m["answer_us_in_time_missed"], m["answer_us_hit"]
     return (

@@ -6,6 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from rabic_cli.inspect_cmd import robot_missed_line
+
 SHORT = {"emulator": "emu", "controller": "ctl", "recorder": "rec", "dashboard": "dash", "browser": "brw"}
 
 RSS_GOAL_MB = 5.0
@@ -286,16 +288,8 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
                 f"answered {m['controller_late_or_never_in_the_robots_span']} of them late or never, "
                 f"{m['sent_in_time_arrived_late']} were sent in time and arrived late (`rabic inspect FILE`)"
             )
-            per = m.get("per_state")
-            if per:
-                a = per["answer_us_in_time_missed"]
-                lines.append(
-                    f"  state by state, from the robot's success rate: it missed {per['missed']} "
-                    f"(late {per['answered_late']}, never {per['never_answered']}, answered in time "
-                    f"{per['answered_in_time']}: those sent p50 {a['p50']:.0f} / p99 {a['p99']:.0f} µs after "
-                    f"their state; after {per['in_time_then_robot_late']} of them the robot's next state "
-                    "came late too)"
-                )
+            if m.get("per_state"):
+                lines.append("  " + robot_missed_line(m["per_state"]))
             for t in m["trips"]:
                 b = t["before"]
                 n = b["late"] + b["unanswered"] + b["in_time"]

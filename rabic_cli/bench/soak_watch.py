@@ -267,8 +267,8 @@ class ProcessSampler:
         self._peak[name] = max(mb, self._peak.get(name, mb))
 
     def sample_memory(self) -> None:
-        """Read the RSS of every watched process that is not a tree (a few µs each) into
-        the row's floor and peak."""
+        """Read the RSS of every watched process that is not a tree into the row's floor and
+        peak (~45 µs a process: under 0.1 % of a core for six every 0.37 s)."""
         for name, (p, tree) in self._procs.items():
             if not tree:
                 with contextlib.suppress(psutil.Error):
