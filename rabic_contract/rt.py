@@ -22,6 +22,7 @@ from types import TracebackType
 
 from rabic_contract.errors import ParameterError
 from rabic_contract.idle_poll import IdlePoller, cpus_halt_when_idle
+from rabic_contract.reclaim import ReclaimPause
 
 log = logging.getLogger("rabic.rt")
 
@@ -241,7 +242,8 @@ class RealtimeConfig:
 
     Attributes:
         enabled: apply them (SCHED_FIFO on every thread, Zenoh's later ones included,
-            locked memory, the 0 µs CPU latency request); False: normal scheduling.
+            locked memory, the 0 µs CPU latency request, the kernel's DAMON reclaim paused);
+            False: normal scheduling.
         cpus: pin every thread of the process to these CPUs (empty: no pinning).
         priority: SCHED_FIFO priority, 1..99.
         idle_poll: where idle CPUs halt and cannot be asked to poll (no ``cpuidle``
@@ -263,14 +265,15 @@ class RealtimeScope:
     """Holds a loop process's real-time settings from ``__enter__`` to ``__exit__``.
 
     Entering lowers the timer slack and freezes the heap (:func:`freeze_heap`), always, and,
-    if ``cfg.enabled``, pins the process, holds the 0 µs CPU latency request, puts every
-    thread in SCHED_FIFO, gives new Python threads a :data:`THREAD_STACK_BYTES` stack and
-    locks memory.
+    if ``cfg.enabled``, pins the process, holds the 0 µs CPU latency request, pauses the
+    kernel's DAMON reclaim where it runs (:class:`~rabic_contract.reclaim.ReclaimPause`),
+    puts every thread in SCHED_FIFO, gives new Python threads a :data:`THREAD_STACK_BYTES`
+    stack and locks memory.
     Threads started later (Zenoh starts some lazily, e.g. on the first query) are put in
     SCHED_FIFO too: a watcher thread re-scans ``/proc/self/task`` every ``rescan_s``. One
     line is logged: what was applied, or (a warning) what was refused and what that costs.
     Leaving stops the watcher, puts the threads it changed back to their old policy and CPUs,
-    unlocks memory and releases the latency request, so a process that runs a loop in a
+    unlocks memory, releases the latency request and ends the DAMON pause, so a process that runs a loop in a
     scope (a test, a benchmark) is what it was afterwards and its later children inherit
     nothing.
 
@@ -295,6 +298,7 @@ class RealtimeScope:
         self.role = role
         self._log = logger or log
         self._latency: CpuLatencyRequest | None = None
+        self._reclaim: ReclaimPause | None = None
         self._poller: IdlePoller | None = None
         self._rescan_s = rescan_s
         self._stop = threading.Event()
@@ -317,6 +321,12 @@ class RealtimeScope:
         return [] if self._poller is None else self._poller.pids
 
     @property
+    def reclaim_paused(self) -> bool:
+        """Whether this scope holds the kernel's DAMON reclaim paused
+        (:mod:`rabic_contract.reclaim`)."""
+        return self._reclaim is not None and self._reclaim.active
+
+    @property
     def latency(self) -> bool:
         """Whether the 0 µs CPU latency request is held."""
         return self._latency is not None and self._latency.active
@@ -335,6 +345,12 @@ class RealtimeScope:
         self._latency = CpuLatencyRequest(quiet=True)
         if not self._latency.active:
             self.refused.append("the 0 µs CPU latency request (/dev/cpu_dma_latency)")
+        self._reclaim = ReclaimPause()
+        if self._reclaim.refused:
+            self.refused.append(
+                f"pausing the kernel's DAMON reclaim ({self._reclaim.refused}; kdamond holds a CPU "
+                "for up to ~1.6 ms at a time on this VM)"
+            )
         if cfg.idle_poll and cfg.cpus and cpus_halt_when_idle():
             self._poller = IdlePoller(cfg.cpus)  # before SCHED_FIFO: the pollers are forked normal
         self._old_stack = threading.stack_size(THREAD_STACK_BYTES)  # before the watcher starts
@@ -365,12 +381,13 @@ class RealtimeScope:
         else:
             self._log.info(
                 "%s real time: SCHED_FIFO %d on %d threads (new ones too), memory locked, "
-                "0 µs CPU latency, CPUs %s%s%s",
+                "0 µs CPU latency, CPUs %s%s%s%s",
                 self.role,
                 cfg.priority,
                 self.threads,
                 sorted(cfg.cpus) or "any",
                 ", idle polling" if self.idle_polling else "",
+                ", DAMON reclaim paused" if self.reclaim_paused else "",
                 kernel,
             )
         return self
@@ -419,6 +436,9 @@ class RealtimeScope:
         if self._latency is not None:
             self._latency.close()
             self._latency = None
+        if self._reclaim is not None:
+            self._reclaim.close()
+            self._reclaim = None
         if self._poller is not None:
             self._poller.close()
             self._poller = None

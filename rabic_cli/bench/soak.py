@@ -56,6 +56,7 @@ from rabic_contract.errors import ParameterError
 from rabic_contract.keys import RobotKeys
 from rabic_contract.messages import REFLEX_COMMUNICATION, VERB_RECOVER, VERB_RESTART_SCENARIO, HealthMsg
 from rabic_contract.proc import Child, ChildError, free_port, rabic_argv, stop_all
+from rabic_contract.reclaim import kdamond_pids
 from rabic_contract.rt import add_rt_switch
 from rabic_contract.zenoh_config import ZenohOptions, open_session
 
@@ -511,6 +512,8 @@ def soak(cfg: SoakConfig, workdir: Path) -> dict[str, Any]:
             for c in children:  # the browser with its processes; the loops without their idle pollers
                 sampler.watch(c.name, c.pid, tree=c.name == "browser")
             sampler.watch("bench", os.getpid(), tree=False)
+            for i, pid in enumerate(kdamond_pids()):  # the kernel's DAMON: paused while the loops run
+                sampler.watch_kernel_thread("kdamond" if i == 0 else f"kdamond{i}", pid)
             print(
                 f"soak: {cfg.model} scenario {scenario.name}, {cfg.minutes:g} min, rows of {cfg.row_s:g} s, "
                 f"{', '.join(c.name for c in children)}; logs in {workdir}",

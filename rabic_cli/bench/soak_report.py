@@ -43,7 +43,8 @@ def row_line(row: dict[str, Any], n_rows: int | None) -> str:
         f"cycles {row['cycles']} misses {row['misses']} run-max {row['consecutive_misses_max']}"
         f" sr-min {row['success_rate_min']:.2f} reflex {row['reflex_trips']}",
         f"rtt µs p50 {_fmt(rtt['p50'])} p99 {_fmt(rtt['p99'])} max {_fmt(rtt['max'])}",
-        f"cpu % {cpu}",
+        f"cpu % {cpu}"
+        + "".join(f" {k} {_fmt(v, '.1f')}" for k, v in row.get("kernel_cpu_percent", {}).items()),
         f"rss MB {'floor ' if mem_key == 'rss_floor_MB' else ''}{rss}",
         f"|φ̂| {_fmt(_peak(row['phi_abs_max']), '.3f')} ψ̂ {_fmt(_peak(row['psi_max']), '.3f')}",
     ]
@@ -155,6 +156,10 @@ def summarize(rows: list[dict[str, Any]], warmup_s: float) -> dict[str, Any]:
             k: round(sum(r["cpu_percent"][k] or 0.0 for r in rows) / len(rows), 1)
             for k in (rows[0]["cpu_percent"] if rows else {})
         },
+        "kernel_cpu_percent_mean": {
+            k: round(sum(r["kernel_cpu_percent"][k] or 0.0 for r in rows) / len(rows), 2)
+            for k in (rows[0].get("kernel_cpu_percent", {}) if rows else {})
+        },
         "rss_MB_end": rows[-1]["rss_MB"] if rows else {},
         "rss_growth_MB": growth,
         "rss_floor_growth_MB": rss_growth(rows, warmup_s, "rss_floor_MB"),
@@ -215,7 +220,10 @@ def summary_lines(s: dict[str, Any], recording: dict[str, Any] | None, checks: d
         + (f" (+{s['reflex_trips_at_stop']} while stopping)" if s.get("reflex_trips_at_stop") else ""),
         f"round trip µs: p50 {_fmt(rtt['p50_median_of_rows'])}, p99 ≤ {_fmt(rtt['p99_max_of_rows'])}, "
         f"max {_fmt(rtt['max'])}",
-        "cpu % (mean): " + ", ".join(f"{k} {v}" for k, v in s["cpu_percent_mean"].items()),
+        "cpu % (mean): "
+        + ", ".join(
+            f"{k} {v}" for k, v in {**s["cpu_percent_mean"], **s.get("kernel_cpu_percent_mean", {})}.items()
+        ),
         "rss MB at end: " + ", ".join(f"{k} {_fmt(v)}" for k, v in s["rss_MB_end"].items()),
         f"rss growth MB after {s['rss_growth_after_s']:.0f} s, the rows' floors: "
         + ", ".join(f"{k} {_fmt(v, '+.1f')}" for k, v in s.get("rss_floor_growth_MB", {}).items())

@@ -225,12 +225,20 @@ class ProcessSampler:
         self._t_ns = 0
         self._floor: dict[str, float] = {}
         self._peak: dict[str, float] = {}
+        self._kernel: dict[str, psutil.Process] = {}
 
     def watch(self, name: str, pid: int, *, tree: bool = True) -> None:
         """Add a process (its CPU counts from now)."""
         p = psutil.Process(pid)
         self._procs[name] = (p, tree)
         self._cpu[name] = self._cpu_s(p, tree)
+
+    def watch_kernel_thread(self, name: str, pid: int) -> None:
+        """Add a kernel thread: its CPU only, in ``kernel_cpu_percent`` (e.g. ``kdamond``,
+        which the loops' real-time scope pauses: :mod:`rabic_contract.reclaim`)."""
+        p = psutil.Process(pid)
+        self._kernel[name] = p
+        self._cpu[name] = self._cpu_s(p, False)
 
     @staticmethod
     def _members(p: psutil.Process, tree: bool) -> list[psutil.Process]:
@@ -259,6 +267,7 @@ class ProcessSampler:
         """Start the first row at ``now_ns`` (monotonic)."""
         self._t_ns = now_ns
         self._cpu = {name: self._cpu_s(p, tree) for name, (p, tree) in self._procs.items()}
+        self._cpu.update({name: self._cpu_s(p, False) for name, p in self._kernel.items()})
         self._floor.clear()
         self._peak.clear()
 
@@ -276,7 +285,8 @@ class ProcessSampler:
 
     def take_row(self, now_ns: int) -> dict[str, Any]:
         """``cpu_percent``, ``rss_MB`` (now), ``rss_floor_MB`` and ``rss_peak_MB`` (over the
-        row's readings, now's included) by process since the previous call (None: gone)."""
+        row's readings, now's included) by process since the previous call (None: gone), and
+        ``kernel_cpu_percent`` by kernel thread if any is watched."""
         wall_s = max((now_ns - self._t_ns) * 1e-9, 1e-9)
         cpu: dict[str, float | None] = {}
         rss: dict[str, float | None] = {}
@@ -293,10 +303,21 @@ class ProcessSampler:
             rss[name] = round(mb, 1)
             floor[name], peak[name] = round(self._floor[name], 1), round(self._peak[name], 1)
             self._cpu[name] = c
+        kernel: dict[str, float | None] = {}
+        for name, p in self._kernel.items():
+            if not p.is_running():
+                kernel[name] = None
+                continue
+            c = self._cpu_s(p, False)
+            kernel[name] = round(100.0 * (c - self._cpu[name]) / wall_s, 2)
+            self._cpu[name] = c
         self._t_ns = now_ns
         self._floor.clear()
         self._peak.clear()
-        return {"cpu_percent": cpu, "rss_MB": rss, "rss_floor_MB": floor, "rss_peak_MB": peak}
+        out: dict[str, Any] = {"cpu_percent": cpu, "rss_MB": rss, "rss_floor_MB": floor, "rss_peak_MB": peak}
+        if self._kernel:
+            out["kernel_cpu_percent"] = kernel
+        return out
 
 
 @dataclass

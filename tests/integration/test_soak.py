@@ -14,6 +14,10 @@ generous bounds that catch breakage (the figures themselves are the benchmark's)
   up by one per state), every one also on the JSON channel.
 - Rows: one per minute, each with the robot driven nearly all of it, and the controller's
   estimates present and finite.
+- The kernel's DAMON reclaim, where it runs and the test has root, is paused while the
+  loops run (their real-time scope: :mod:`rabic_contract.reclaim`): its kdamond's CPU
+  stays under ``KDAMOND_PAUSED_PERCENT`` in every row (running, it took 0.7-0.95 % of a
+  core in 4-minute soaks with the dashboard and the recorder; paused, 0.003 %).
 
 The dashboard is left out: a headless chromium rendering WebGL in software wants ~1.5
 cores of this 2-core budget, and the browser suite already covers the page.
@@ -26,11 +30,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
+from rabic_contract.reclaim import running_contexts
 from rabic_recorder.recorder import ReadResult, read_recording
 from tests.integration.conftest import Proc
 
@@ -47,6 +53,7 @@ DRIVEN_MIN_FRACTION = 0.9
 STALL_S = 2.0
 """The machine-stall brackets before and after the run, short here (the benchmark: 20 s)."""
 """Cycles counted in a row ≥ this × its 1 kHz ticks (start-up is before the first row)."""
+KDAMOND_PAUSED_PERCENT = 0.2
 
 
 def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Path) -> None:
@@ -87,6 +94,8 @@ def test_two_minute_soak_with_recording(spawn: Callable[..., Proc], tmp_path: Pa
         assert set(r["rss_MB"]) == {"emulator", "controller", "recorder", "bench"}, r["rss_MB"]
         for k, mb in r["rss_MB"].items():  # read ~160 times a row: the end reading lies within
             assert r["rss_floor_MB"][k] <= mb <= r["rss_peak_MB"][k], (k, r)
+        if os.geteuid() == 0 and running_contexts():
+            assert r["kernel_cpu_percent"]["kdamond"] < KDAMOND_PAUSED_PERCENT, r["kernel_cpu_percent"]
 
     # The benchmark's goal is no reflex at all; on this 2-core VM with other work a 20 ms
     # stall still happens now and then (the note of issue 14 has the figures), so the test

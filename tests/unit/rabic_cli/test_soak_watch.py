@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import os
 import subprocess
 import sys
 import time
@@ -273,3 +274,21 @@ def test_each_trip_is_kept_with_the_messages_around_it_and_told_apart() -> None:
     rows = [{"t_end_s": 3.0, "seconds": 3.0}, {"t_end_s": 6.0, "seconds": 3.0}]
     add_observed_stalls(rows, 0, seen)
     assert [r["observed_stalls_ge_ms"] for r in rows] == [{"1": 1, "10": 1}, {"1": 1, "10": 0}]
+
+
+def test_a_kernel_thread_counts_its_cpu_apart_and_no_memory() -> None:
+    """kthreadd (pid 2 on Linux) stands for kdamond: its CPU in ``kernel_cpu_percent``,
+    nothing of it among the processes' CPU or memory; without one, no such key."""
+    plain = ProcessSampler()
+    plain.watch("bench", os.getpid(), tree=False)
+    plain.start(time.monotonic_ns())
+    assert "kernel_cpu_percent" not in plain.take_row(time.monotonic_ns())
+    sampler = ProcessSampler()
+    sampler.watch("bench", os.getpid(), tree=False)
+    sampler.watch_kernel_thread("kthreadd", 2)
+    t0 = time.monotonic_ns()
+    sampler.start(t0)
+    row = sampler.take_row(t0 + 1_000_000_000)
+    assert set(row["kernel_cpu_percent"]) == {"kthreadd"}, row
+    assert 0.0 <= row["kernel_cpu_percent"]["kthreadd"] < 100.0, row
+    assert set(row["cpu_percent"]) == set(row["rss_MB"]) == {"bench"}, row
