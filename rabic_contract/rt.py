@@ -273,9 +273,9 @@ class RealtimeScope:
     SCHED_FIFO too: a watcher thread re-scans ``/proc/self/task`` every ``rescan_s``. One
     line is logged: what was applied, or (a warning) what was refused and what that costs.
     Leaving stops the watcher, puts the threads it changed back to their old policy and CPUs,
-    unlocks memory, releases the latency request and ends the DAMON pause, so a process that runs a loop in a
-    scope (a test, a benchmark) is what it was afterwards and its later children inherit
-    nothing.
+    unlocks memory, releases the latency request and ends the DAMON pause, so a process
+    that runs a loop in a scope (a test, a benchmark) is what it was afterwards and its
+    later children inherit nothing.
 
     Attributes:
         threads: threads put in SCHED_FIFO so far (0 where refused or not enabled).
@@ -348,8 +348,8 @@ class RealtimeScope:
         self._reclaim = ReclaimPause()
         if self._reclaim.refused:
             self.refused.append(
-                f"pausing the kernel's DAMON reclaim ({self._reclaim.refused}; kdamond holds a CPU "
-                "for up to ~1.6 ms at a time on this VM)"
+                f"pausing the kernel's DAMON reclaim ({self._reclaim.refused}; its kdamond's kernel "
+                "work holds up a real-time thread on its CPU, measured up to 1.6 ms at a time)"
             )
         if cfg.idle_poll and cfg.cpus and cpus_halt_when_idle():
             self._poller = IdlePoller(cfg.cpus)  # before SCHED_FIFO: the pollers are forked normal

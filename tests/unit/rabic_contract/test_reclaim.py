@@ -188,3 +188,34 @@ def test_without_root_it_is_refused_with_the_reason_and_changes_nothing() -> Non
     )
     assert out.stdout.split() == ["True", "False", "'needs", "root'"], out.stdout + out.stderr
     assert _pause_reads() == ["N"] * len(CONTEXTS)
+
+
+SCOPE = r"""
+import logging, sys
+logging.basicConfig(level=logging.INFO, stream=sys.stdout, format="%(levelname)s %(message)s")
+from rabic_contract.reclaim import running_contexts
+from rabic_contract.rt import RealtimeConfig, RealtimeScope
+pause = [c / "pause" for c in running_contexts()]
+with RealtimeScope(RealtimeConfig(enabled=True), "test loop") as rt:
+    print("INSIDE", rt.reclaim_paused, *(p.read_text().strip() for p in pause))
+print("AFTER", *(p.read_text().strip() for p in pause))
+with RealtimeScope(RealtimeConfig(enabled=False), "test loop") as rt:
+    print("NO-RT", rt.reclaim_paused, *(p.read_text().strip() for p in pause))
+"""
+
+
+def test_a_real_time_scope_holds_the_pause_and_says_so_and_no_rt_leaves_it_running() -> None:
+    out = subprocess.run(
+        [sys.executable, "-c", SCOPE],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+        check=True,
+    ).stdout
+    lines = {line.split()[0]: line.split()[1:] for line in out.splitlines() if line.split()}
+    n = len(CONTEXTS)
+    assert lines["INSIDE"] == ["True", *["Y"] * n], out
+    assert lines["AFTER"] == ["N"] * n, out
+    assert lines["NO-RT"] == ["False", *["N"] * n], out
+    assert any("real time:" in line and "DAMON reclaim paused" in line for line in out.splitlines()), out
